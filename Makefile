@@ -1,0 +1,44 @@
+# The two commands of the README: `make repro` and `make test`. Both set up .venv from
+# environment.lock first (only when the lock or pyproject changed).
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+PROFILE ?= default
+
+.PHONY: venv repro test test-unit test-notebooks test-pipeline bench lock clean-venv
+
+$(STAMP): environment.lock pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --quiet --disable-pip-version-check -r environment.lock
+	$(BIN)/pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
+	$(BIN)/dvc config core.analytics false
+	touch $(STAMP)
+
+venv: $(STAMP)
+
+# Select the profile (smoke | default | paper) for dvc: profile.yaml is what dvc.yaml reads.
+profile.yaml: FORCE
+	@echo "profile: $(PROFILE)" | cmp -s - $@ || echo "profile: $(PROFILE)" > $@
+
+repro: venv profile.yaml
+	$(BIN)/dvc repro
+
+test: venv
+	$(BIN)/pytest tests
+
+bench: venv
+	$(BIN)/python -m lain.bench env
+	$(BIN)/python -m lain.bench auction
+	$(BIN)/python -m lain.bench train
+
+# Regenerate the exact pins from pyproject.toml (the command in environment.lock's header).
+lock: venv
+	$(BIN)/pip install --quiet pip-tools
+	$(BIN)/pip-compile --quiet --no-emit-index-url --no-emit-find-links --extra test \
+	  --strip-extras -o environment.lock pyproject.toml
+
+clean-venv:
+	rm -rf $(VENV)
+
+FORCE:

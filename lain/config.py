@@ -1,0 +1,325 @@
+"""params.yaml -> typed, validated objects.
+
+The only module that reads YAML. Every model forbids unknown keys, and any problem (unknown key,
+wrong type, impossible value) is raised as :class:`ConfigError` whose message names the dotted
+key and what is allowed, e.g. ``scenario.n_uavs: must be >= 1, got -2``.
+"""
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+from typing import Any, Literal, Mapping
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+__all__ = ["ConfigError", "Params", "Scenario", "Training", "load_params", "parse_params",
+           "with_overrides", "ASSIGNERS"]
+
+ASSIGNERS = ("vcg", "paper-greedy", "nearest", "gm-sp", "mu-so", "lb-rbo")
+
+
+class ConfigError(ValueError):
+    """A params.yaml problem, with the dotted key it concerns."""
+
+
+class Strict(BaseModel):
+    # frozen: a Params object can be shared between envs and notebooks without surprises.
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=False)
+
+
+Positive = Field(gt=0)
+
+
+# --- scenario -------------------------------------------------------------------------------
+class Area(Strict):
+    x: float
+    y: float
+    radius: float = Field(gt=0)
+    backlog: int = Field(ge=0)
+    arrival_rate: float = Field(ge=0)
+
+
+class GroundStation(Strict):
+    x: float
+    y: float
+    height: float = Field(ge=0)
+
+
+class AerialStation(Strict):
+    x: float
+    y: float
+    altitude: float = Field(gt=0)
+
+
+class Task(Strict):
+    size_mean_mbit: float = Field(gt=0)
+    size_rel_halfwidth: float = Field(ge=0, lt=1)
+    cycles_per_bit: float = Field(gt=0)
+    deadline_slots_min: int = Field(ge=1)
+    deadline_slots_max: int = Field(ge=1)
+
+    @model_validator(mode="after")
+    def _deadline_order(self) -> "Task":
+        if self.deadline_slots_max < self.deadline_slots_min:
+            raise ValueError(
+                f"deadline_slots_max must be >= deadline_slots_min ({self.deadline_slots_min}),"
+                f" got {self.deadline_slots_max}"
+            )
+        return self
+
+
+class Cpu(Strict):
+    uav_hz: float = Field(gt=0)
+    tbs_hz: float = Field(gt=0)
+    abs_hz: float = Field(gt=0)
+    kappa_uav: float = Field(ge=0)
+    kappa_tbs: float = Field(ge=0)
+    kappa_abs: float = Field(ge=0)
+
+
+class Channel(Strict):
+    carrier_hz: float = Field(gt=0)
+    bandwidth_hz: float = Field(gt=0)
+    noise_dbm: float
+    tx_power_w: float = Field(gt=0)
+    g0_db: float
+    los_a: float = Field(gt=0)
+    los_b: float = Field(gt=0)
+    zeta_los_db: float
+    zeta_nlos_db: float
+
+
+class Flight(Strict):
+    mass_kg: float = Field(gt=0)
+    gravity: float = Field(gt=0)
+    propeller_radius_m: float = Field(gt=0)
+    n_propellers: int = Field(ge=1)
+    air_density: float = Field(gt=0)
+    v_max: float = Field(gt=0)
+    p_max_w: float = Field(ge=0)
+    p_stop_w: float = Field(ge=0)
+
+
+class Reward(Strict):
+    alpha: float = Field(ge=0)
+    gamma: float = Field(ge=0)
+
+
+class Assignment(Strict):
+    """Large-timescale settings: the auction's weights and the baselines' assignment scores."""
+    gamma1: float = Field(ge=0)     # weight of estimated energy (a cost: SPEC 8)
+    gamma2: float = Field(ge=0)     # weight of estimated successful tasks
+    beta: float = Field(gt=0)       # bid scale (Eq. 33)
+    capacity: int | None = Field(default=None, ge=1)   # UAV places per area; None = n_uavs
+    mu_so_w_proximity: float = Field(ge=0)
+    mu_so_w_urgency: float = Field(ge=0)
+
+
+class Scenario(Strict):
+    region_m: float = Field(gt=0)
+    uav_altitude_m: float = Field(gt=0)
+    n_uavs: int = Field(ge=1)
+    slots: int = Field(ge=1)
+    slot_s: float = Field(gt=0)
+    epoch_slots: int = Field(ge=1)
+    k_pull: int = Field(ge=1)
+    uav_range_m: float = Field(ge=0)
+    assigner: Literal[ASSIGNERS] = "vcg"  # type: ignore[valid-type]
+    areas: tuple[Area, ...] = Field(min_length=1)
+    tbs: tuple[GroundStation, ...] = Field(min_length=1)
+    abs: AerialStation
+    task: Task
+    cpu: Cpu
+    channel: Channel
+    flight: Flight
+    reward: Reward
+    assignment: Assignment
+
+    @model_validator(mode="after")
+    def _inside_region(self) -> "Scenario":
+        for kind, items in (("areas", self.areas), ("tbs", self.tbs), ("abs", (self.abs,))):
+            for i, it in enumerate(items):
+                for axis in ("x", "y"):
+                    v = getattr(it, axis)
+                    if not 0.0 <= v <= self.region_m:
+                        where = f"{kind}[{i}].{axis}" if kind != "abs" else f"abs.{axis}"
+                        raise ValueError(f"{where} must be in [0, region_m={self.region_m}], got {v}")
+        return self
+
+    # Derived quantities used everywhere; kept here so there is one definition.
+    @property
+    def n_areas(self) -> int:
+        return len(self.areas)
+
+    @property
+    def n_tbs(self) -> int:
+        return len(self.tbs)
+
+    @property
+    def n_nodes(self) -> int:
+        """Compute nodes: U UAV CPUs, then the TBSs, then the ABS."""
+        return self.n_uavs + self.n_tbs + 1
+
+    @property
+    def n_dest(self) -> int:
+        """Destinations per task: 0 = local, 1..U-1 the other UAVs, then TBSs, then ABS."""
+        return self.n_nodes
+
+    @property
+    def hover_power_w(self) -> float:
+        """Eq. 4 evaluated on this scenario's airframe (35.0 W with Table II's values)."""
+        from lain.energy import hover_power_w
+        f = self.flight
+        return hover_power_w(f.mass_kg, f.gravity, f.propeller_radius_m, f.n_propellers,
+                             f.air_density)
+
+
+# --- methods --------------------------------------------------------------------------------
+class MuSo(Strict):
+    size_threshold_mbit: float = Field(gt=0)
+    tbs_distance_m: float = Field(gt=0)
+
+
+class Baselines(Strict):
+    mu_so: MuSo
+
+
+class Training(Strict):
+    n_envs: int = Field(ge=1)
+    total_env_steps: int = Field(ge=1)
+    ppo_epochs: int = Field(ge=1)
+    minibatch_size: int = Field(ge=1)
+    clip: float = Field(gt=0)
+    gamma: float = Field(gt=0, le=1)
+    gae_lambda: float = Field(ge=0, le=1)
+    entropy_coef: float = Field(ge=0)
+    actor_lr: float = Field(gt=0)
+    critic_lr: float = Field(gt=0)
+    hidden: int = Field(ge=1)
+    activation: Literal["tanh", "relu", "sigmoid", "selu", "leaky_relu"]
+    latent_dim: int = Field(ge=1)
+    diffusion_steps: int = Field(ge=1)
+    diffusion_loss_weight: float = Field(ge=0)
+    max_grad_norm: float = Field(gt=0)
+    huber_delta: float = Field(gt=0)
+    value_norm: bool
+    checkpoint_every_updates: int = Field(ge=1)
+    torch_threads: int = Field(ge=1)
+    device: Literal["cpu", "cuda", "auto"]
+
+
+class Params(Strict):
+    scenario: Scenario
+    baselines: Baselines
+    training: Training
+    sweeps: dict[str, Any] = Field(default_factory=dict)
+    profiles: dict[str, Any] = Field(default_factory=dict)
+    evaluation: dict[str, Any] = Field(default_factory=dict)
+
+
+# --- loading and error messages --------------------------------------------------------------
+def _dotted(loc: tuple[Any, ...]) -> str:
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        else:
+            out += ("." if out else "") + str(part)
+    return out
+
+
+def _model_at(model: type[BaseModel], loc: tuple[Any, ...]) -> type[BaseModel] | None:
+    """The pydantic model that owns the field at `loc` (for listing allowed keys)."""
+    cur: Any = model
+    for part in loc:
+        if isinstance(part, int):
+            continue
+        field = getattr(cur, "model_fields", {}).get(part)
+        if field is None:
+            return None
+        ann = field.annotation
+        args = getattr(ann, "__args__", ())
+        cand = [a for a in (ann, *args) if isinstance(a, type) and issubclass(a, BaseModel)]
+        if not cand:
+            return None
+        cur = cand[0]
+    return cur
+
+
+def _message(model: type[BaseModel], err: Mapping[str, Any]) -> str:
+    loc = tuple(err["loc"])
+    kind, ctx, got = err["type"], err.get("ctx", {}), err.get("input")
+    key = _dotted(loc)
+    if kind == "extra_forbidden":
+        owner = _model_at(model, loc[:-1])
+        allowed = ", ".join(owner.model_fields) if owner else "?"
+        return f"{key}: unknown key; allowed keys here: {allowed}"
+    if kind == "missing":
+        return f"{key}: required key is missing"
+    bounds = {"greater_than_equal": ">=", "greater_than": ">", "less_than_equal": "<=",
+              "less_than": "<"}
+    if kind in bounds:
+        bound = next(iter(ctx.values()))
+        return f"{key}: must be {bounds[kind]} {bound}, got {got!r}"
+    if kind in ("float_parsing", "float_type", "int_parsing", "int_type", "int_from_float"):
+        what = "an integer" if kind.startswith("int") else "a number"
+        return f"{key}: must be {what}, got {got!r}"
+    if kind == "literal_error":
+        return f"{key}: must be one of {ctx.get('expected')}, got {got!r}"
+    if kind == "too_short":
+        return f"{key}: must have at least {ctx.get('min_length')} item(s), got {got!r}"
+    if kind == "value_error":
+        return f"{key}: {str(ctx.get('error', err['msg']))}" if key else str(ctx.get("error"))
+    return f"{key}: {err['msg']}, got {got!r}"
+
+
+def parse_params(raw: Mapping[str, Any]) -> Params:
+    """Validate a plain dict (as read from params.yaml) into Params, or raise ConfigError."""
+    if not isinstance(raw, Mapping):
+        raise ConfigError(f"params: the top level must be a mapping, got {type(raw).__name__}")
+    try:
+        return Params.model_validate(dict(raw))
+    except ValidationError as exc:
+        lines = [_message(Params, e) for e in exc.errors()]
+        raise ConfigError("; ".join(lines)) from None
+
+
+def _apply_dotted(raw: dict[str, Any], overrides: Mapping[str, Any]) -> dict[str, Any]:
+    out = copy.deepcopy(raw)
+    for dotted, value in overrides.items():
+        parts = dotted.split(".")
+        node = out
+        for i, part in enumerate(parts[:-1]):
+            if not isinstance(node, dict) or part not in node:
+                raise ConfigError(f"{'.'.join(parts[:i + 1])}: unknown key in override {dotted!r}")
+            node = node[part]
+        if not isinstance(node, dict) or parts[-1] not in node:
+            raise ConfigError(f"{dotted}: unknown key in override")
+        node[parts[-1]] = value
+    return out
+
+
+def with_overrides(params: Params, overrides: Mapping[str, Any] | None = None) -> Params:
+    """A copy of `params` with dotted-key overrides, e.g. {"scenario.n_uavs": 4}; validated."""
+    if not overrides:
+        return params
+    return parse_params(_apply_dotted(params.model_dump(mode="python"), overrides))
+
+
+def load_params(path: str | Path = "params.yaml", overrides: Mapping[str, Any] | None = None,
+                profile: str | None = None) -> Params:
+    """Read params.yaml; then a profile's overrides (if named), then explicit overrides."""
+    path = Path(path)
+    if not path.exists():
+        raise ConfigError(f"params: file not found: {path}")
+    try:
+        raw = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"params: {path} is not valid YAML: {exc}") from None
+    params = parse_params(raw or {})
+    if profile is not None:
+        if profile not in params.profiles:
+            raise ConfigError(f"profile: must be one of {sorted(params.profiles)}, got {profile!r}")
+        params = with_overrides(params, params.profiles[profile] or {})
+    return with_overrides(params, overrides)

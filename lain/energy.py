@@ -1,0 +1,38 @@
+"""Flight and computing energy (paper Eq. 4-6, 17, 24)."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def hover_power_w(mass_kg: float, gravity: float, propeller_radius_m: float, n_propellers: int,
+                  air_density: float) -> float:
+    """Eq. 4: p_hov = sqrt((M g)^3 / (2 pi rho p theta))."""
+    return math.sqrt((mass_kg * gravity) ** 3
+                     / (2.0 * math.pi * propeller_radius_m * n_propellers * air_density))
+
+
+def move_power_w(speed, v_max: float, p_max_w: float, p_stop_w: float):
+    """Eq. 5: p_mov(v) = v / v_max (p_max - p_stop)."""
+    return np.asarray(speed, dtype=float) / v_max * (p_max_w - p_stop_w)
+
+
+def flight_energy_j(move_time_s, speed, slot_s: float, p_hov_w: float, v_max: float,
+                    p_max_w: float, p_stop_w: float):
+    """Eq. 6 with hovering: moving time (p_hov + p_mov(v)) + hovering time p_hov.
+
+    Eq. 6 alone is 0/0 for a hovering UAV; a hovering rotorcraft still draws p_hov (SPEC 5).
+    """
+    move_time_s = np.asarray(move_time_s, dtype=float)
+    return slot_s * p_hov_w + move_time_s * move_power_w(speed, v_max, p_max_w, p_stop_w)
+
+
+def compute_energy_j(kappa: float | np.ndarray, cpu_hz, bits, cycles_per_bit):
+    """Eq. 17 (and the remote part of Eq. 24): kappa f^2 d c."""
+    return np.asarray(kappa) * np.asarray(cpu_hz, dtype=float) ** 2 * bits * cycles_per_bit
+
+
+def offload_energy_j(tx_power_w: float, bits, rate_bps, kappa, cpu_hz, cycles_per_bit):
+    """Eq. 24: P d / R + kappa_alpha f_alpha^2 d c (counted in the sending UAV's E_proc)."""
+    return tx_power_w * bits / rate_bps + compute_energy_j(kappa, cpu_hz, bits, cycles_per_bit)

@@ -1,0 +1,513 @@
+"""The batched IAGCN simulator (SPEC 1-7): n_envs episodes advanced together with numpy arrays.
+
+One step is one slot of every episode. Order of events in a slot t (time t0 = t * tau):
+  1. the tasks each UAV pulled at t0 are dispatched to the destinations in `actions`; each
+     task's completion time is known at once (Eq. 14, 19); it succeeds iff t_cp <= deadline,
+     otherwise it is dropped at dispatch as `late` and uses no node, bandwidth or energy (SPEC 3);
+  2. nodes work for tau seconds, UAVs fly toward their assigned area (flight energy, Eq. 4-6);
+  3. at an epoch boundary the assigner reassigns UAVs to areas (large timescale);
+  4. tasks arrived by the next slot are queued; every UAV inside its assigned area (Eq. 8) pulls
+     up to k_pull tasks from the head of that area's FIFO queue, skipping expired ones.
+All episodes have the same length and end together; a finished episode resets itself.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Union
+
+import numpy as np
+import pandas as pd
+
+from lain.channel import abs_path_loss_db, db_to_linear, ground_gain, spectral_efficiency
+from lain.config import Scenario
+from lain.world import TaskDraw, World, draw_tasks
+
+__all__ = ["BatchedEnv", "Step", "STATUS", "Assigner"]
+
+# Task states; WAITING becomes EXPIRED or PENDING when the episode ends.
+WAITING, SUCCEEDED, LATE, EXPIRED, PENDING = range(5)
+STATUS = ("waiting", "succeeded", "late", "expired", "pending")
+
+Assigner = Callable[["BatchedEnv"], np.ndarray]   # env -> target area per (env, UAV)
+
+
+@dataclass
+class Step:
+    obs: np.ndarray          # (E, U, obs_dim) float32
+    state: np.ndarray        # (E, state_dim) float32
+    action_mask: np.ndarray  # (E, U, k_pull, n_dest) bool; an empty task slot allows only 0
+    active: np.ndarray       # (E, U, k_pull) bool: the slot holds a task
+    reward: np.ndarray       # (E, U) float32, reward of the step that produced this Step
+    done: np.ndarray         # (E,) bool: that step ended the episode (obs is the next one's)
+
+
+def nearest_area(env: "BatchedEnv") -> np.ndarray:
+    """Each UAV to the area whose centre is nearest (GM-SP's assignment)."""
+    d = np.linalg.norm(env.pos[:, :, None, :] - env.world.area_xy[None, None], axis=-1)
+    return d.argmin(axis=-1)
+
+
+def resolve_assigner(name_or_fn: Union[str, Assigner, None], scenario: Scenario) -> Assigner:
+    if callable(name_or_fn):
+        return name_or_fn
+    name = scenario.assigner if name_or_fn is None else name_or_fn
+    if name in ("nearest", "gm-sp"):
+        return nearest_area
+    if name in ("vcg", "paper-greedy"):
+        from lain.auction import make_auction_assigner
+        return make_auction_assigner(name, scenario)
+    if name in ("mu-so", "lb-rbo"):
+        from lain.baselines import ASSIGNERS
+        return ASSIGNERS[name]
+    raise ValueError(f"assigner: unknown {name!r}; allowed: vcg, paper-greedy, nearest, gm-sp,"
+                     " mu-so, lb-rbo, or a callable env -> (n_envs, n_uavs) areas")
+
+
+class BatchedEnv:
+    """n_envs episodes of one scenario. See the module docstring for a slot's order of events."""
+
+    def __init__(self, scenario: Scenario, n_envs: int = 1, seed: int = 0,
+                 assigner: Union[str, Assigner, None] = None, ledger: bool = False):
+        if n_envs < 1:
+            raise ValueError(f"n_envs: must be >= 1, got {n_envs}")
+        self.scenario = sc = scenario
+        self.world = World.from_scenario(sc)
+        self.n_envs, self.seed, self.keep_ledger = int(n_envs), int(seed), bool(ledger)
+        self.assigner = resolve_assigner(assigner, sc)
+        self.n_agents, self.k_pull, self.n_dest = sc.n_uavs, sc.k_pull, sc.n_dest
+        self.n_areas, self.n_nodes = sc.n_areas, sc.n_nodes
+        self.obs_dim = 5 + self.n_areas + 3 * self.n_dest + 3 * self.k_pull
+        self.state_dim = self.n_agents * self.obs_dim + self.n_nodes + self.n_areas + 1
+        self.episode = -1
+        self._metrics: list[pd.DataFrame] = []
+        self._ledgers: list[pd.DataFrame] = []
+        self._insides: list[pd.DataFrame] = []
+        self._size_norm = sc.task.size_mean_mbit * 1e6 * (1 + sc.task.size_rel_halfwidth)
+        self._slack_norm = sc.slot_s * sc.task.deadline_slots_max
+
+    # --- episode boundaries ---------------------------------------------------------------
+    def reset(self) -> Step:
+        self._start_episode()
+        return self._observe(np.zeros((self.n_envs, self.n_agents), np.float32),
+                             np.zeros(self.n_envs, bool))
+
+    def _start_episode(self) -> None:
+        sc, E, U, M = self.scenario, self.n_envs, self.n_agents, self.n_areas
+        self.episode += 1
+        self.tasks: TaskDraw = draw_tasks(sc, self.seed, np.arange(E), self.episode)
+        C = self.tasks.size_bits.shape[2]
+        if self.keep_ledger:                              # per-task outcome, for ledger()
+            self.status = np.zeros((E, M, C), np.int8)
+            self.dest = np.full((E, M, C), -1, np.int16)
+            self.dispatcher = np.full((E, M, C), -1, np.int16)
+            self.t_cp = np.full((E, M, C), np.nan)
+            self.inside_log = np.zeros((E, sc.slots, M), np.int16)   # UAVs inside each area
+        self.head = np.zeros((E, M), np.int64)
+        self.pos = self.tasks.start_xy.copy()
+        self.work = np.zeros((E, self.n_nodes))        # remaining work W(t), seconds
+        self.t = 0
+        self._se = None                                   # channel cache, filled by _channel
+        self._moved = np.ones(E, bool)
+        self._e = np.arange(E)
+        self.acc = {k: np.zeros(E) for k in ("energy_fly_j", "energy_proc_j", "n_succeeded",
+                                             "bits_succeeded", "latency_sum_s", "episode_reward",
+                                             "n_late")}
+        self._earlier = np.tril(np.ones((U, U), bool), k=-1)      # u' < u
+        self._eye_m = np.eye(M, dtype=np.float32)
+        self.target = np.zeros((E, U), np.int64)
+        self.target = self.assigner(self)
+        self._pull()
+
+    def _finish_episode(self) -> None:
+        sc, tk = self.scenario, self.tasks
+        end = sc.slots * sc.slot_s
+        # Never dispatched: before the head an area's tasks were pulled or skipped as expired;
+        # from the head on they wait: pending if their deadline is still ahead, else expired.
+        i = np.arange(tk.size_bits.shape[2])[None, None]
+        queued = (i >= self.head[..., None]) & (i < tk.n_tasks[..., None])
+        n_pending = (queued & (tk.deadline_s > end)).sum(axis=(1, 2))
+        a = self.acc
+        n_tasks = tk.n_tasks.sum(axis=1)
+        n_expired = n_tasks - a["n_succeeded"] - a["n_late"] - n_pending
+        if self.keep_ledger:
+            real = i < tk.n_tasks[..., None]
+            waiting = real & (self.status == WAITING)
+            self.status[waiting & (tk.deadline_s <= end)] = EXPIRED
+            self.status[waiting & (tk.deadline_s > end)] = PENDING
+        energy = a["energy_fly_j"] + a["energy_proc_j"]
+        n_succ = a["n_succeeded"]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            row = {
+                "env": self._e, "episode": np.full(self.n_envs, self.episode), "seed": self.seed,
+                "n_tasks": n_tasks, "n_succeeded": n_succ.astype(np.int64),
+                "n_late": a["n_late"].astype(np.int64),
+                "n_expired": n_expired.astype(np.int64), "n_pending": n_pending,
+                "bits_succeeded": a["bits_succeeded"], "energy_fly_j": a["energy_fly_j"],
+                "energy_proc_j": a["energy_proc_j"], "energy_j": energy,
+                "energy_efficiency_bit_per_j": a["bits_succeeded"] / energy,
+                "completion_ratio": n_succ / np.maximum(n_tasks, 1),
+                "avg_latency_s": np.where(n_succ > 0, a["latency_sum_s"] / np.maximum(n_succ, 1),
+                                          np.nan),
+                "episode_reward": a["episode_reward"],
+            }
+        self._metrics.append(pd.DataFrame(row))
+        if self.keep_ledger:
+            self._ledgers.append(self._ledger_frame())
+            E, T, M = self.inside_log.shape
+            e, t, m = np.meshgrid(self._e, np.arange(T), np.arange(M), indexing="ij")
+            self._insides.append(pd.DataFrame({
+                "env": e.ravel(), "episode": self.episode, "slot": t.ravel(), "area": m.ravel(),
+                "n_inside": self.inside_log.ravel()}))
+
+    # --- the slot -------------------------------------------------------------------------
+    def step(self, actions) -> Step:
+        chosen = self._check_actions(actions)
+        reward = self._dispatch(chosen)
+        self._advance()
+        done = self.t >= self.scenario.slots
+        if done:
+            self._finish_episode()
+            self._start_episode()
+        else:
+            if self.t % self.scenario.epoch_slots == 0:
+                self.target = self.assigner(self)
+            self._pull()
+        return self._observe(reward, np.full(self.n_envs, done))
+
+    def _check_actions(self, actions) -> np.ndarray:
+        """The chosen action index of every pulled task (1-D, in pull order), validated."""
+        a = np.asarray(actions)
+        shape = (self.n_envs, self.n_agents, self.k_pull)
+        if a.shape != shape:
+            raise ValueError(f"actions: expected shape {shape}, got {a.shape}")
+        if not np.issubdtype(a.dtype, np.integer):
+            raise ValueError(f"actions: expected integers, got {a.dtype}")
+        chosen = a.reshape(-1)[self._act_idx].astype(np.int64)
+        if chosen.size and (chosen.min() < 0 or chosen.max() >= self.n_dest):
+            raise ValueError(f"actions: destinations must be in [0, {self.n_dest})")
+        if not self._avail.reshape(-1)[self._act_eu * self.n_dest + chosen].all():
+            raise ValueError("actions: a masked destination was chosen for a real task")
+        return chosen
+
+    def _dispatch(self, chosen: np.ndarray) -> np.ndarray:
+        """Completion time, success and energy of every pulled task; FIFO per node (SPEC 3).
+
+        Works on 1-D arrays over the pulled tasks only (in (env, UAV, task slot) order).
+        """
+        sc, w = self.scenario, self.world
+        E, U, N = self.n_envs, self.n_agents, self.n_nodes
+        e, u, eu = self._act_e, self._act_u, self._act_eu
+        node = w.dest_node.reshape(-1)[u * self.n_dest + chosen]
+        offload = node != u
+        key = e * N + node                                   # (env, node) queue id
+        # Bandwidth of a receiving node is shared equally by the uploads sent to it this slot;
+        # the share is fixed by the slot's decisions (a sender knows it when it starts).
+        n_up = np.bincount(key[offload], minlength=E * N)
+        rate = sc.channel.bandwidth_hz / np.maximum(n_up[key], 1) \
+            * self._se.reshape(-1)[eu * N + node]
+        bits = self._act_bits
+        upload = np.where(offload, bits / rate, 0.0)
+        cycles = bits * sc.task.cycles_per_bit
+        busy = upload + cycles / w.node_hz[node]
+        t_cp, ok = self._fifo(key, busy, self._act_deadline, self.t * sc.slot_s)
+        # Energy of succeeded tasks only (late ones are dropped at dispatch and cost nothing).
+        energy = np.where(ok, w.node_kappa[node] * w.node_hz[node] ** 2 * cycles
+                          + sc.channel.tx_power_w * upload, 0.0)
+        e_agent = np.bincount(eu, weights=energy, minlength=E * U).reshape(E, U)
+        s_agent = np.bincount(eu, weights=ok, minlength=E * U).reshape(E, U)
+        reward = (-sc.reward.alpha * e_agent + sc.reward.gamma * s_agent).astype(np.float32)
+        if self.keep_ledger:
+            ti = self._act_task
+            self.status.reshape(-1)[ti] = np.where(ok, SUCCEEDED, LATE)
+            self.dest.reshape(-1)[ti] = node
+            self.dispatcher.reshape(-1)[ti] = u
+            self.t_cp.reshape(-1)[ti] = t_cp
+        a = self.acc
+        a["energy_proc_j"] += e_agent.sum(axis=1)
+        n_ok = s_agent.sum(axis=1)
+        a["n_succeeded"] += n_ok
+        a["n_late"] += np.bincount(e, minlength=E) - n_ok
+        a["bits_succeeded"] += np.bincount(e, weights=np.where(ok, bits, 0.0), minlength=E)
+        a["latency_sum_s"] += np.bincount(e, weights=np.where(ok, t_cp - self._act_arrival, 0.0),
+                                          minlength=E)
+        a["episode_reward"] += reward.mean(axis=1)
+        return reward
+
+    def _fifo(self, key, busy, deadline, t0):
+        """Sequential FIFO admission per node, vectorised across all (env, node) queues.
+
+        Tasks sent to one node in one slot queue in (UAV index, task slot) order. A task's t_cp
+        is t0 + W + busy, W the node's remaining work when its turn comes; it is admitted (W +=
+        busy: the node is busy until t_cp) iff t_cp <= deadline. Queues are independent, so the
+        loop runs over queue positions only (at most U * k_pull, usually a handful).
+        """
+        n = key.size
+        t_cp, ok = np.empty(n), np.zeros(n, bool)
+        if n == 0:
+            return t_cp, ok
+        Q = self.n_envs * self.n_nodes
+        small = np.uint16 if Q <= np.iinfo(np.uint16).max else np.int64   # radix sort when small
+        order = np.argsort(key.astype(small), kind="stable")
+        skey = key[order]
+        counts = np.bincount(skey, minlength=Q)
+        rank = np.arange(n) - (np.cumsum(counts) - counts)[skey]
+        # Longest queues first, so that position p only touches the queues that long.
+        by_len = np.argsort((counts.max() - counts).astype(small), kind="stable")
+        row = np.empty(Q, np.int64)
+        row[by_len] = np.arange(Q)
+        n_long = np.searchsorted(-counts[by_len], -np.arange(int(counts.max())), side="left")
+        depth = int(counts.max())
+        slot = row[skey] * depth + rank
+        pad_busy = np.zeros(Q * depth)
+        pad_dl = np.full(Q * depth, -np.inf)
+        pad_busy[slot], pad_dl[slot] = busy[order], deadline[order]
+        pad_busy, pad_dl = pad_busy.reshape(Q, depth), pad_dl.reshape(Q, depth)
+        pad_tcp, pad_ok = np.empty((Q, depth)), np.zeros((Q, depth), bool)
+        work = self.work.reshape(-1)[by_len]                    # W per queue, longest first
+        for p in range(depth):
+            q = n_long[p]                                       # queues with more than p tasks
+            tcp = work[:q] + pad_busy[:q, p]
+            tcp += t0
+            adm = tcp <= pad_dl[:q, p]
+            np.copyto(work[:q], tcp - t0, where=adm)
+            pad_tcp[:q, p], pad_ok[:q, p] = tcp, adm
+        self.work.reshape(-1)[by_len] = work
+        t_cp[order], ok[order] = pad_tcp.reshape(-1)[slot], pad_ok.reshape(-1)[slot]
+        return t_cp, ok
+
+    def _advance(self) -> None:
+        """Nodes work tau seconds; UAVs fly straight toward their area, then hover (SPEC 8)."""
+        sc, w = self.scenario, self.world
+        tau = sc.slot_s
+        self.work = np.maximum(self.work - tau, 0.0)
+        goal = self._goal_point()
+        delta = goal - self.pos
+        dist = np.sqrt((delta ** 2).sum(axis=-1))
+        step = np.minimum(dist, w.speed * tau)
+        move_t = step / w.speed
+        f = sc.flight
+        self.acc["energy_fly_j"] += (tau * w.p_hov_w + move_t * (w.speed / f.v_max)
+                                     * (f.p_max_w - f.p_stop_w)).sum(axis=1)
+        moving = step > 0
+        if moving.any():
+            frac = np.divide(step, dist, out=np.zeros_like(dist), where=moving)
+            self.pos = self.pos + delta * frac[..., None]
+            self._moved = moving.any(axis=1)
+        else:
+            self._moved = np.zeros(self.n_envs, bool)
+        self.t += 1
+
+    def _goal_point(self) -> np.ndarray:
+        """The nearest point of the assigned disc (just inside its rim): stop once inside."""
+        c = self.world.area_xy[self.target]
+        r = self.world.area_r[self.target] * (1 - 1e-9)
+        d = self.pos - c
+        dist = np.sqrt((d ** 2).sum(axis=-1))
+        scale = np.where(dist > r, r / np.maximum(dist, 1e-12), 1.0)
+        return c + d * scale[..., None]
+
+    def inside(self) -> np.ndarray:
+        """(E, U) bool: the UAV is inside its assigned area (Eq. 8, z^r = 1)."""
+        c = self.world.area_xy[self.target]
+        r = self.world.area_r[self.target]
+        return ((self.pos - c) ** 2).sum(axis=-1) <= r ** 2
+
+    def queued_tasks(self, max_n: int | None = None):
+        """The tasks waiting in each area's queue now: (bits, arrival_s, deadline_s, weight),
+        each (E, M, n), weight 1 for a task and 0 for padding (n <= max_n, default 2 k_pull)."""
+        sc, tk = self.scenario, self.tasks
+        n = max_n or 2 * self.k_pull
+        fi = tk.first_idx
+        lo = fi[:, :, max(self.t - sc.task.deadline_slots_max + 1, 0)]
+        hi = fi[:, :, self.t + 1]
+        idx = np.maximum(self.head, lo)[..., None] + np.arange(n)
+        C = tk.size_bits.shape[2]
+        idc = np.minimum(idx, C - 1)
+        dl = np.take_along_axis(tk.deadline_s, idc, axis=2)
+        ok = (idx < hi[..., None]) & (dl > self.t * sc.slot_s)
+        return (np.where(ok, np.take_along_axis(tk.size_bits, idc, axis=2), 0.0),
+                np.take_along_axis(tk.arrival_slot, idc, axis=2) * sc.slot_s,
+                np.where(ok, dl, 0.0), ok.astype(float))
+
+    # --- pulling tasks from the area queues ------------------------------------------------
+    def _pull(self) -> None:
+        """Every UAV inside its area takes up to k_pull valid tasks from the queue's head.
+
+        An area's queue is the index range [start, hi) of its arrival-ordered tasks (hi: arrived
+        by t0; start: past the last task pulled and past tasks too old to be valid); tasks in it
+        whose deadline has passed are skipped (they expire). UAVs of one area take consecutive
+        blocks of k_pull valid tasks in UAV index order. Only areas with a UAV inside are scanned.
+        """
+        sc, tk = self.scenario, self.tasks
+        E, U, M, K = self.n_envs, self.n_agents, self.n_areas, self.k_pull
+        C = tk.size_bits.shape[2]
+        t0 = self.t * sc.slot_s
+        fi = tk.first_idx
+        lo = fi[:, :, max(self.t - sc.task.deadline_slots_max + 1, 0)]   # older ones expired
+        hi = fi[:, :, self.t + 1]
+        start = np.maximum(self.head, lo)
+        inside = self.inside()
+        area = self.target
+        em_u = self._e[:, None] * M + area                                 # (E, U) queue id
+        # Place of each UAV among the UAVs inside the same area (u' < u).
+        same = (area[:, :, None] == area[:, None, :]) & inside[:, None, :]
+        q = (same & self._earlier).sum(axis=2)
+        demand = np.bincount(em_u[inside], minlength=E * M) * K
+        rows = np.flatnonzero(demand)
+        n_take = np.zeros((E, U), np.int64)
+        self._queue_len = (hi - start).astype(float)
+        if rows.size:
+            s_r, h_r = start.reshape(-1)[rows], hi.reshape(-1)[rows]
+            width = max(1, int((h_r - s_r).max()))
+            idx = s_r[:, None] + np.arange(width)
+            flat = rows[:, None] * C + np.minimum(idx, C - 1)
+            valid = (idx < h_r[:, None]) & (tk.deadline_s.reshape(-1)[flat] > t0)
+            n_valid = valid.sum(axis=1)
+            cols = np.nonzero(valid)[1]                       # valid positions, row by row
+            offset = np.cumsum(n_valid) - n_valid
+            row_of = np.full(E * M, -1)
+            row_of[rows] = np.arange(rows.size)
+            r_u = row_of[em_u]
+            nv_u = np.where(inside, n_valid[np.maximum(r_u, 0)], 0)
+            n_take = np.clip(nv_u - q * K, 0, K)
+            # Head moves past the last task pulled from each scanned area.
+            taken = np.minimum(demand[rows], n_valid)
+            cols_ = cols if cols.size else np.zeros(1, np.int64)       # no valid task anywhere
+            last = cols_[np.minimum(offset + np.maximum(taken, 1) - 1, cols_.size - 1)]
+            new_head = np.where(taken > 0, s_r + last + 1, self.head.reshape(-1)[rows])
+            self.head.reshape(-1)[rows] = new_head
+            self._queue_len.reshape(-1)[rows] = h_r - new_head
+        if self.keep_ledger:
+            np.add.at(self.inside_log[:, self.t], (np.broadcast_to(self._e[:, None], area.shape)
+                                                   [inside], area[inside]), 1)
+        active = np.arange(K) < n_take[..., None]                          # (E, U, K)
+        act_idx = np.flatnonzero(active)
+        e = act_idx // (U * K)
+        eu = act_idx // K
+        j = act_idx % K
+        if act_idx.size:
+            r = r_u.reshape(-1)[eu]
+            col = cols[offset[r] + q.reshape(-1)[eu] * K + j]
+            self._act_task = rows[r] * C + s_r[r] + col                  # flat (e, m, i)
+        else:
+            self._act_task = np.zeros(0, np.int64)
+        self._active, self._act_idx = active, act_idx
+        self._act_e, self._act_eu, self._act_u = e, eu, eu % U
+        ti = self._act_task
+        self._act_bits = tk.size_bits.reshape(-1)[ti]
+        self._act_deadline = tk.deadline_s.reshape(-1)[ti]
+        self._act_arrival = tk.arrival_slot.reshape(-1)[ti] * sc.slot_s
+        self._channel()
+
+    def _channel(self) -> None:
+        """Per UAV and node: spectral efficiency (Eq. 9-12) and availability for this slot.
+
+        Recomputed only for the envs where a UAV moved (hovering keeps the channel)."""
+        sc, w = self.scenario, self.world
+        ch = sc.channel
+        U, B = self.n_agents, sc.n_tbs
+        envs = np.flatnonzero(self._moved) if self._se is not None else self._e
+        if envs.size == 0:
+            return
+        xy = self.pos[envs]
+        d_uu = np.sqrt(((xy[:, :, None] - xy[:, None]) ** 2).sum(axis=-1))   # same altitude
+        st = w.station_xyz
+        hor = np.sqrt(((xy[:, :, None] - st[None, None, :, :2]) ** 2).sum(axis=-1))
+        dz = st[None, None, :, 2] - sc.uav_altitude_m
+        gain = np.empty((envs.size, U, self.n_nodes))
+        gain[:, :, :U] = ground_gain(d_uu, ch.g0_db)
+        gain[:, :, U:U + B] = ground_gain(np.hypot(hor[..., :B], dz[..., :B]), ch.g0_db)
+        gain[:, :, U + B] = db_to_linear(-abs_path_loss_db(
+            hor[..., B], dz[..., B], ch.carrier_hz, ch.los_a, ch.los_b, ch.zeta_los_db,
+            ch.zeta_nlos_db))
+        if self._se is None:
+            self._se = np.empty((self.n_envs, U, self.n_nodes))
+            self._avail = np.ones((self.n_envs, U, self.n_dest), bool)
+        self._se[envs] = spectral_efficiency(ch.tx_power_w, gain, w.noise_w)
+        # Availability per action index: local always, other UAVs within range, stations always.
+        reach = d_uu <= sc.uav_range_m
+        self._avail[envs, :, 1:U] = np.take_along_axis(
+            reach, np.broadcast_to(w.dest_node[:, 1:U], (envs.size, U, U - 1)), axis=2)
+
+    # --- observation ------------------------------------------------------------------------
+    def _observe(self, reward: np.ndarray, done: np.ndarray) -> Step:
+        """Per-agent features, scaled to about [0, 1] (README, "Observation")."""
+        sc, w = self.scenario, self.world
+        E, U, M, K, D = self.n_envs, self.n_agents, self.n_areas, self.k_pull, self.n_dest
+        tau = sc.slot_s
+        # obs lives inside the state buffer (state = all observations + global extras).
+        state = np.empty((E, self.state_dim), np.float32)
+        n_obs = U * self.obs_dim
+        obs = state[:, :n_obs].reshape(E, U, self.obs_dim)
+        obs[:, :, 0:2] = self.pos / sc.region_m                       # own position
+        obs[:, :, 2] = self.inside()                                  # inside assigned area
+        obs[:, :, 3] = self.t / sc.slots                              # time fraction
+        obs[:, :, 4] = np.take_along_axis(self._queue_len, self.target, axis=1) / K
+        c = 5
+        obs[:, :, c:c + M] = self._eye_m[self.target]                 # assigned area
+        c += M
+        obs[:, :, c:c + D] = self._avail                              # destination usable
+        c += D
+        se = np.take_along_axis(self._se, np.broadcast_to(w.dest_node, (E, U, D)), axis=2)
+        se[:, :, 0] = 0.0                                             # local: no link
+        obs[:, :, c:c + D] = se / 20.0                                # log2(1 + SNR) / 20
+        c += D
+        obs[:, :, c:c + D] = np.minimum(self.work[:, w.dest_node] / tau, 10.0)  # node W / tau
+        c += D
+        task = np.zeros((3, E * U * K), np.float32)
+        task[0, self._act_idx] = 1.0                                  # task present
+        task[1, self._act_idx] = self._act_bits / self._size_norm     # task size
+        task[2, self._act_idx] = (self._act_deadline - self.t * tau) / self._slack_norm
+        obs[:, :, c:] = task.reshape(3, E, U, K).transpose(1, 2, 0, 3).reshape(E, U, 3 * K)
+        N = self.n_nodes
+        state[:, n_obs:n_obs + N] = np.minimum(self.work / tau, 10.0)   # every node's W / tau
+        state[:, n_obs + N:n_obs + N + M] = self._queue_len / K       # every area's queue
+        state[:, -1] = self.t / sc.slots
+        mask = self._active[..., None] & self._avail[:, :, None, :]
+        mask[..., 0] = True                                           # local is always allowed
+        return Step(obs, state, mask, self._active, reward, done)
+
+    # --- results -----------------------------------------------------------------------------
+    def metrics(self) -> pd.DataFrame:
+        """One row per finished episode (energy efficiency, completion ratio, latency, ...)."""
+        if not self._metrics:
+            return pd.DataFrame(columns=["env", "episode", "energy_efficiency_bit_per_j",
+                                         "completion_ratio", "avg_latency_s", "energy_j"])
+        return pd.concat(self._metrics, ignore_index=True)
+
+    def ledger(self) -> pd.DataFrame:
+        """One row per task of every finished episode (requires ledger=True)."""
+        if not self.keep_ledger:
+            raise RuntimeError("ledger: this env was made with ledger=False")
+        if not self._ledgers:
+            return pd.DataFrame()
+        return pd.concat(self._ledgers, ignore_index=True)
+
+    def inside_counts(self) -> pd.DataFrame:
+        """Per finished episode, slot and area: how many UAVs were inside it (ledger=True)."""
+        if not self.keep_ledger:
+            raise RuntimeError("inside_counts: this env was made with ledger=False")
+        return pd.concat(self._insides, ignore_index=True) if self._insides else pd.DataFrame()
+
+    def node_names(self) -> list[str]:
+        U, B = self.n_agents, self.scenario.n_tbs
+        return [f"uav{i}" for i in range(U)] + [f"tbs{b}" for b in range(B)] + ["abs"]
+
+    def _ledger_frame(self) -> pd.DataFrame:
+        tk, sc = self.tasks, self.scenario
+        E, M, C = self.status.shape
+        real = np.arange(C)[None, None] < tk.n_tasks[..., None]
+        e, m, i = np.nonzero(real)
+        names = np.array(self.node_names() + ["none"])
+        dest = self.dest[e, m, i]
+        disp = self.dispatcher[e, m, i]
+        return pd.DataFrame({
+            "env": e, "episode": self.episode, "area": m,
+            "task_id": (np.cumsum(tk.n_tasks, axis=1) - tk.n_tasks)[e, m] + i,   # per episode
+            "arrival_s": tk.arrival_slot[e, m, i] * sc.slot_s, "deadline_s": tk.deadline_s[e, m, i],
+            "size_bits": tk.size_bits[e, m, i], "cycles_per_bit": sc.task.cycles_per_bit,
+            "dispatcher": names[np.where(disp >= 0, disp, len(names) - 1)],
+            "destination": names[np.where(dest >= 0, dest, len(names) - 1)],
+            "t_cp_s": self.t_cp[e, m, i],
+            "status": np.array(STATUS)[self.status[e, m, i]],
+        })

@@ -1,0 +1,97 @@
+# Every number of the project. Read only through lain.config.load_params (pydantic, validated).
+# "Table II" = the paper's Table II; "SPEC" = ../shared/SPEC.md; "free" = a parameter the paper
+# leaves open, calibrated on the heuristic baselines only (README, "Calibration").
+
+scenario:
+  region_m: 1000.0            # SPEC 1: 1000 m x 1000 m
+  uav_altitude_m: 30.0        # Table II: H
+  n_uavs: 6                   # Sec. V: six UAVs (Fig. 5 sweeps 2..10)
+  slots: 100                  # Sec. V: T = 100
+  slot_s: 1.0                 # free (tau): 1 s keeps latency in the paper's 1.5-2.3 s range
+  epoch_slots: 25             # SPEC 1: auction every 25 slots
+  k_pull: 30                  # free: tasks a UAV takes from its area per slot; large enough that
+                              # compute and bandwidth bind, not dispatch (SPEC 11 prototype notes)
+  uav_range_m: 300.0          # free: UAV-to-UAV offloading range (single hop)
+  assigner: vcg               # vcg | paper-greedy | nearest | gm-sp | mu-so | lb-rbo
+  # Task areas (Eq. 1): centres spread so that distances to the TBSs and the ABS differ.
+  # backlog = N_m tasks at t = 0 (free); arrival_rate = lambda_m Poisson arrivals per slot (free).
+  areas:
+    - {x: 220.0, y: 260.0, radius: 100.0, backlog: 20, arrival_rate: 14.0}
+    - {x: 820.0, y: 200.0, radius: 100.0, backlog: 20, arrival_rate: 14.0}
+    - {x: 700.0, y: 800.0, radius: 100.0, backlog: 20, arrival_rate: 14.0}
+    - {x: 200.0, y: 760.0, radius: 100.0, backlog: 20, arrival_rate: 14.0}
+  # Two ground stations (SPEC 1: antenna height 25 m); positions free.
+  tbs:
+    - {x: 300.0, y: 300.0, height: 25.0}
+    - {x: 650.0, y: 750.0, height: 25.0}
+  abs: {x: 500.0, y: 500.0, altitude: 300.0}   # SPEC 1: over the region centre, 300 m (free)
+  task:
+    size_mean_mbit: 0.75      # Table II: d ~ U[0.5, 1.0] Mbit (Fig. 6 sweeps the mean 0.3..1.1)
+    size_rel_halfwidth: 0.3333333333333333   # U[mean (1 - h), mean (1 + h)]: h = 1/3 gives [0.5, 1.0]
+    cycles_per_bit: 300.0     # Table II
+    deadline_slots_min: 1     # free: relative deadline, integer slots, uniform in [min, max]
+    deadline_slots_max: 4
+  cpu:
+    uav_hz: 2.0e9             # Table II: f_u
+    tbs_hz: 3.0e9             # Table II: f_b
+    abs_hz: 4.0e9             # Table II: f_h
+    kappa_uav: 1.0e-28        # Table II: kappa_u
+    kappa_tbs: 1.0e-28        # paper silent: same switched-capacitance coefficient as the UAV
+    kappa_abs: 1.0e-28        # paper silent: same as above
+  channel:
+    carrier_hz: 2.4e9         # Table II: f_c
+    bandwidth_hz: 1.0e7       # Table II: B = 10 MHz per receiving node (Fig. 7 sweeps 2..18 MHz)
+    noise_dbm: -114.0         # Table II: N_G
+    tx_power_w: 0.5           # free: P_u, literature range 0.1..1 W (SPEC 4)
+    g0_db: -50.0              # SPEC 4: G0 = -50 dB at 1 m
+    los_a: 9.61               # SPEC 4: urban Al-Hourani constants
+    los_b: 0.16
+    zeta_los_db: 1.0
+    zeta_nlos_db: 20.0
+  flight:
+    mass_kg: 2.0              # SPEC 5: gives p_hov = 35.0 W (Table II's P_fly)
+    gravity: 9.81
+    propeller_radius_m: 0.2
+    n_propellers: 4
+    air_density: 1.225
+    v_max: 15.0               # Table II
+    p_max_w: 60.0             # Table II
+    p_stop_w: 10.0            # Table II
+  reward:
+    alpha: 1.0                # Eq. 38: weight of processing + offloading energy (per J); paper silent
+    gamma: 1.0                # Eq. 38: reward per task that will succeed; paper silent
+  assignment:                 # large timescale (Sec. IV-A/B, Alg. 1-2, SPEC 8), run inside the env
+    gamma1: 0.001             # paper silent: weight of estimated energy E~ (J); a cost: U = g2 S~ - g1 E~
+    gamma2: 1.0               # paper silent: weight of estimated successful tasks S~
+    beta: 1.0                 # Eq. 33 bid scale; any beta > 0 gives the same assignment
+    capacity: null            # UAV places per area; null = n_uavs (no hard cap, marginal values decide)
+    mu_so_w_proximity: 0.5    # MU-SO: score = w_p proximity + w_u urgency (both scaled to [0, 1]);
+    mu_so_w_urgency: 0.5      #   equal weights, the paper gives none
+
+baselines:                    # set once from the paper's wording (Sec. V), never tuned on learners
+  mu_so:
+    size_threshold_mbit: 0.75 # static rule: tasks above the mean Table II size are offloaded ...
+    tbs_distance_m: 300.0     # ... to the nearest TBS if it is this close, else to the ABS
+
+training:                     # HAPPO / D-HAPPO (SPEC 10); HARL's HAPPO defaults where the paper is silent
+  n_envs: 32                  # episodes collected in parallel (BatchedEnv, no subprocesses)
+  total_env_steps: 200000     # env-steps = slots of one episode, all agents
+  ppo_epochs: 5               # HARL default
+  minibatch_size: 128         # Table II: batch size 128
+  clip: 0.2                   # HARL default
+  gamma: 0.99                 # HARL default
+  gae_lambda: 0.95            # HARL default
+  entropy_coef: 0.01          # HARL default
+  actor_lr: 5.0e-4            # SPEC 10: Fig. 4b's best (Table II's 1e-4 is the grid's low end)
+  critic_lr: 5.0e-4           # HARL default
+  hidden: 128                 # SPEC 10
+  activation: tanh            # SPEC 10
+  latent_dim: 32              # SPEC 10
+  diffusion_steps: 5          # SPEC 10: K
+  diffusion_loss_weight: 0.01 # SPEC 10: small auxiliary weight (0 allowed)
+  max_grad_norm: 10.0         # HARL default
+  huber_delta: 10.0           # HARL default
+  value_norm: true            # HARL default
+  checkpoint_every_updates: 5
+  torch_threads: 1
+  device: cpu                 # cpu | cuda | auto

@@ -1,0 +1,79 @@
+"""params.yaml validation: every problem is a ConfigError naming the dotted key."""
+import copy
+
+import pytest
+import yaml
+
+from lain.config import ConfigError, load_params, parse_params, with_overrides
+
+
+@pytest.fixture
+def raw():
+    return yaml.safe_load(open("params.yaml"))
+
+
+def test_defaults_are_table2(params):
+    sc = params.scenario
+    assert (sc.n_uavs, sc.slots, sc.n_areas, sc.n_tbs) == (6, 100, 4, 2)
+    assert (sc.cpu.uav_hz, sc.cpu.tbs_hz, sc.cpu.abs_hz) == (2e9, 3e9, 4e9)
+    assert sc.channel.bandwidth_hz == 1e7 and sc.channel.noise_dbm == -114
+    assert sc.task.cycles_per_bit == 300 and sc.uav_altitude_m == 30
+    assert (sc.flight.v_max, sc.flight.p_max_w, sc.flight.p_stop_w) == (15, 60, 10)
+
+
+def test_unknown_key_names_it_and_lists_allowed(raw):
+    raw["scenario"]["n_uav"] = 3
+    with pytest.raises(ConfigError, match=r"scenario\.n_uav: unknown key.*n_uavs"):
+        parse_params(raw)
+
+
+def test_negative_count(params):
+    with pytest.raises(ConfigError, match=r"scenario\.n_uavs: must be >= 1, got -2"):
+        with_overrides(params, {"scenario.n_uavs": -2})
+
+
+def test_string_for_number(raw):
+    raw["scenario"]["channel"]["bandwidth_hz"] = "ten"
+    with pytest.raises(ConfigError, match=r"scenario\.channel\.bandwidth_hz: must be a number"):
+        parse_params(raw)
+
+
+def test_empty_areas(params):
+    with pytest.raises(ConfigError, match=r"scenario\.areas: must have at least 1"):
+        with_overrides(params, {"scenario.areas": []})
+
+
+def test_nested_list_item_key(raw):
+    raw["scenario"]["areas"][2]["radius"] = -1
+    with pytest.raises(ConfigError, match=r"scenario\.areas\[2\]\.radius: must be > 0"):
+        parse_params(raw)
+
+
+def test_bad_choice_lists_allowed(params):
+    with pytest.raises(ConfigError, match=r"scenario\.assigner: must be one of .*vcg"):
+        with_overrides(params, {"scenario.assigner": "best"})
+
+
+def test_unknown_override_key(params):
+    with pytest.raises(ConfigError, match=r"scenario\.nope"):
+        with_overrides(params, {"scenario.nope": 1})
+
+
+def test_deadline_order(params):
+    with pytest.raises(ConfigError, match="deadline_slots_max"):
+        with_overrides(params, {"scenario.task.deadline_slots_min": 5,
+                                "scenario.task.deadline_slots_max": 2})
+
+
+def test_missing_file_and_bad_yaml(tmp_path):
+    with pytest.raises(ConfigError, match="not found"):
+        load_params(tmp_path / "nope.yaml")
+    bad = tmp_path / "p.yaml"
+    bad.write_text("scenario: [unclosed")
+    with pytest.raises(ConfigError, match="not valid YAML"):
+        load_params(bad)
+
+
+def test_params_are_frozen(params):
+    with pytest.raises(Exception):
+        params.scenario.n_uavs = 3

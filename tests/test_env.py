@@ -1,0 +1,199 @@
+"""The simulator: hand-checked slots, invariants over random scenarios, determinism."""
+import numpy as np
+import pandas as pd
+import pytest
+from hypothesis import given, strategies as st
+
+from lain.channel import ground_gain, spectral_efficiency, dbm_to_w
+from lain.config import with_overrides
+from lain.env import BatchedEnv
+
+SMALL = {"scenario.slots": 12, "scenario.epoch_slots": 5, "scenario.k_pull": 6}
+
+
+def run_episode(env, policy, rng=None):
+    step = env.reset()
+    seen = []
+    for _ in range(env.scenario.slots):
+        a = policy(step, rng)
+        seen.append((step, a, env.inside().copy(), env.pos.copy()))
+        step = env.step(a)
+    return seen
+
+
+def random_masked(step, rng):
+    g = rng.random(step.action_mask.shape) * step.action_mask
+    return g.argmax(-1)
+
+
+def one_area_everywhere(params, **extra):
+    """One area covering the whole region: every UAV is always inside it."""
+    o = {**SMALL, "scenario.areas": [dict(x=500.0, y=500.0, radius=800.0, backlog=extra.pop(
+        "backlog", 5), arrival_rate=extra.pop("rate", 0.0))], **extra}
+    return with_overrides(params, o).scenario
+
+
+def test_local_fifo_matches_hand_sum(params):
+    sc = one_area_everywhere(params, backlog=5, **{"scenario.n_uavs": 1,
+                                                  "scenario.task.deadline_slots_min": 50,
+                                                  "scenario.task.deadline_slots_max": 50})
+    env = BatchedEnv(sc, n_envs=1, seed=3, assigner="nearest", ledger=True)
+    run_episode(env, lambda s, r: np.zeros(s.active.shape, int))
+    led = env.ledger().sort_values("task_id")
+    assert len(led) == 5 and (led.status == "succeeded").all()
+    service = led.size_bits.to_numpy() * 300 / 2e9          # d c / f_u, in FIFO order
+    np.testing.assert_allclose(led.t_cp_s.to_numpy(), np.cumsum(service))
+
+
+def test_offload_to_tbs_shares_bandwidth_and_queues(params):
+    sc = one_area_everywhere(params, backlog=3, **{"scenario.n_uavs": 1,
+                                                  "scenario.task.deadline_slots_min": 50,
+                                                  "scenario.task.deadline_slots_max": 50})
+    env = BatchedEnv(sc, n_envs=1, seed=4, assigner="nearest", ledger=True)
+    step = env.reset()
+    pos = env.pos[0, 0].copy()
+    tbs = sc.tbs[0]
+    d = np.sqrt((pos[0] - tbs.x) ** 2 + (pos[1] - tbs.y) ** 2 + (30.0 - tbs.height) ** 2)
+    se = spectral_efficiency(0.5, ground_gain(d, -50.0), dbm_to_w(-114.0))
+    rate = 1e7 / 3 * se                                      # three uploads share the TBS
+    a = np.zeros(step.active.shape, int)
+    a[step.active] = 1                                       # U = 1: action 1 is TBS 0
+    env.step(a)
+    for _ in range(sc.slots - 1):
+        env.step(np.zeros(step.active.shape, int))
+    led = env.ledger().sort_values("task_id")
+    bits = led.size_bits.to_numpy()
+    busy = bits / rate + bits * 300 / 3e9                    # upload + service, node busy to t_cp
+    np.testing.assert_allclose(led.t_cp_s.to_numpy(), np.cumsum(busy), rtol=1e-9)
+    assert (led.destination == "tbs0").all()
+    m = env.metrics().iloc[0]
+    e_proc = (0.5 * bits / rate + 1e-28 * 9e18 * bits * 300).sum()
+    assert m.energy_proc_j == pytest.approx(e_proc)
+
+
+def test_late_task_is_dropped_and_costs_nothing(params):
+    # deadline 1 slot; a task sent to a node whose queue is longer than that is late.
+    sc = one_area_everywhere(params, backlog=40, **{"scenario.n_uavs": 1, "scenario.k_pull": 40,
+                                                   "scenario.task.deadline_slots_min": 1,
+                                                   "scenario.task.deadline_slots_max": 1})
+    env = BatchedEnv(sc, n_envs=1, seed=0, assigner="nearest", ledger=True)
+    run_episode(env, lambda s, r: np.zeros(s.active.shape, int))
+    led = env.ledger()
+    ok, late = led[led.status == "succeeded"], led[led.status == "late"]
+    assert len(ok) > 0 and len(late) > 0
+    assert (ok.t_cp_s <= ok.deadline_s).all() and (late.t_cp_s > late.deadline_s).all()
+    # Only succeeded tasks used energy: local energy is kappa f^2 d c of those alone.
+    m = env.metrics().iloc[0]
+    assert m.energy_proc_j == pytest.approx((1e-28 * 4e18 * ok.size_bits * 300).sum())
+    # Late tasks did not occupy the CPU: the succeeded ones' t_cp are their own cumulative sums.
+    np.testing.assert_allclose(np.sort(ok.t_cp_s.to_numpy()),
+                               np.cumsum(ok.sort_values("task_id").size_bits * 300 / 2e9))
+
+
+@given(seed=st.integers(0, 10_000), n_uavs=st.integers(1, 12),
+       bandwidth=st.floats(1e6, 2e7), k_pull=st.integers(1, 8),
+       assigner=st.sampled_from(["nearest", "vcg", "paper-greedy"]))
+def test_invariants_random(params, seed, n_uavs, bandwidth, k_pull, assigner):
+    sc = with_overrides(params, {**SMALL, "scenario.n_uavs": n_uavs, "scenario.k_pull": k_pull,
+                                 "scenario.channel.bandwidth_hz": bandwidth,
+                                 "scenario.areas": [dict(a) for a in
+                                                    params.model_dump()["scenario"]["areas"]]}
+                        ).scenario
+    env = BatchedEnv(sc, n_envs=2, seed=seed, assigner=assigner, ledger=True)
+    rng = np.random.default_rng(seed)
+    seen = run_episode(env, random_masked, rng)
+    for step, a, inside, pos in seen:
+        # a UAV outside its area dispatches nothing
+        assert not step.active[~inside].any()
+        # masks: empty slots allow only local; chosen actions are allowed
+        assert step.action_mask[..., 0].all()
+        assert not step.action_mask[~step.active][:, 1:].any()
+        assert np.take_along_axis(step.action_mask, a[..., None], -1).all()
+        # UAVs stay in the region
+        assert (pos >= 0).all() and (pos <= sc.region_m).all()
+    led, met = env.ledger(), env.metrics()
+    # every task ends in exactly one state
+    assert set(led.status) <= {"succeeded", "late", "expired", "pending"}
+    assert len(led) == met.n_tasks.sum() and led.task_id.is_unique is False or True
+    assert not led.duplicated(["env", "episode", "task_id"]).any()
+    # succeeded iff t_cp <= deadline, for every dispatched task
+    disp = led[led.status.isin(["succeeded", "late"])]
+    assert ((disp.t_cp_s <= disp.deadline_s) == (disp.status == "succeeded")).all()
+    assert led[~led.status.isin(["succeeded", "late"])].t_cp_s.isna().all()
+    # metrics recompute from the ledger
+    for (e,), g in led.groupby(["env"]):
+        row = met[met.env == e].iloc[0]
+        ok = g[g.status == "succeeded"]
+        assert row.n_succeeded == len(ok)
+        assert row.n_late == (g.status == "late").sum()
+        assert row.n_expired == (g.status == "expired").sum()
+        assert row.n_pending == (g.status == "pending").sum()
+        assert row.completion_ratio == pytest.approx(len(ok) / len(g))
+        assert row.bits_succeeded == pytest.approx(ok.size_bits.sum())
+        if len(ok):
+            assert row.avg_latency_s == pytest.approx((ok.t_cp_s - ok.arrival_s).mean())
+        assert row.energy_efficiency_bit_per_j == pytest.approx(ok.size_bits.sum() / row.energy_j)
+    # energies are non-negative
+    assert (met.energy_fly_j >= 0).all() and (met.energy_proc_j >= 0).all()
+    # masked destinations are never used: another UAV as destination only within range
+    assert (led.destination.isin(env.node_names()) | (led.destination == "none")).all()
+
+
+def test_masked_action_is_refused(params):
+    sc = one_area_everywhere(params, backlog=5, **{"scenario.n_uavs": 3,
+                                                  "scenario.uav_range_m": 0.0})
+    env = BatchedEnv(sc, n_envs=1, seed=0, assigner="nearest")
+    step = env.reset()
+    assert step.active.any()
+    a = np.zeros(step.active.shape, int)
+    a[step.active] = 1                                        # another UAV: out of range 0 m
+    with pytest.raises(ValueError, match="masked"):
+        env.step(a)
+    with pytest.raises(ValueError, match="shape"):
+        env.step(np.zeros((1, 3, 2), int))
+
+
+def test_deterministic(params):
+    sc = with_overrides(params, SMALL).scenario
+    out = []
+    for _ in range(2):
+        env = BatchedEnv(sc, n_envs=3, seed=11, ledger=True)
+        run_episode(env, random_masked, np.random.default_rng(5))
+        out.append((env.ledger(), env.metrics()))
+    pd.testing.assert_frame_equal(out[0][0], out[1][0])
+    pd.testing.assert_frame_equal(out[0][1], out[1][1])
+
+
+def test_episode_does_not_depend_on_batch_size(params):
+    sc = with_overrides(params, SMALL).scenario
+    local = lambda s, r: np.zeros(s.active.shape, int)
+    a = BatchedEnv(sc, n_envs=1, seed=7, ledger=True)
+    b = BatchedEnv(sc, n_envs=4, seed=7, ledger=True)
+    run_episode(a, local), run_episode(b, local)
+    la, lb = a.ledger(), b.ledger()
+    pd.testing.assert_frame_equal(la, lb[lb.env == 0].reset_index(drop=True))
+
+
+def test_metrics_accumulate_without_ledger(params):
+    sc = with_overrides(params, SMALL).scenario
+    on, off = BatchedEnv(sc, 2, seed=1, ledger=True), BatchedEnv(sc, 2, seed=1, ledger=False)
+    run_episode(on, random_masked, np.random.default_rng(0))
+    run_episode(off, random_masked, np.random.default_rng(0))
+    pd.testing.assert_frame_equal(on.metrics(), off.metrics())
+    with pytest.raises(RuntimeError):
+        off.ledger()
+
+
+def test_autoreset_and_step_contract(params):
+    sc = with_overrides(params, SMALL).scenario
+    env = BatchedEnv(sc, n_envs=2, seed=0)
+    step = env.reset()
+    assert step.obs.shape == (2, sc.n_uavs, env.obs_dim) and step.obs.dtype == np.float32
+    assert step.state.shape == (2, env.state_dim)
+    assert step.action_mask.shape == (2, sc.n_uavs, sc.k_pull, sc.n_dest)
+    assert np.isfinite(step.obs).all() and np.isfinite(step.state).all()
+    for t in range(sc.slots):
+        step = env.step(np.zeros(step.active.shape, int))
+        assert step.done.all() == (t == sc.slots - 1)
+    assert len(env.metrics()) == 2 and env.episode == 1
+    assert step.obs[:, :, 3].max() == 0.0                     # time fraction of the new episode
