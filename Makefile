@@ -5,6 +5,8 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 PROFILE ?= default
+# dvc stages call papermill and python from the venv.
+export PATH := $(abspath $(BIN)):$(PATH)
 
 .PHONY: venv repro test test-unit test-notebooks test-pipeline bench lock clean-venv
 
@@ -24,8 +26,11 @@ profile.yaml: FORCE
 repro: venv profile.yaml
 	$(BIN)/dvc repro
 
+# Unit and property tests, then every notebook as committed (nbval), then the smoke pipeline
+# through dvc.yaml in a scratch copy (tests/test_pipeline.py, part of the first command).
 test: venv
 	$(BIN)/pytest tests
+	$(BIN)/pytest --nbval-lax --nbval-current-env -p no:cacheprovider notebooks
 
 bench: venv
 	$(BIN)/python -m lain.bench env

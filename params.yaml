@@ -95,3 +95,23 @@ training:                     # HAPPO / D-HAPPO (SPEC 10); HARL's HAPPO defaults
   checkpoint_every_updates: 5
   torch_threads: 1
   device: cpu                 # cpu | cuda | auto
+
+evaluation:
+  seed: 1000                  # evaluation episodes are drawn from this seed: the same for every method
+  episodes: 16                # episodes per (method, setting); 95% intervals over them
+
+sweeps:                       # Figs. 5-7 (SPEC 11)
+  fig5: {key: scenario.n_uavs, label: "Number of UAVs", values: [2, 4, 6, 8, 10], default: 6}
+  fig6: {key: scenario.task.size_mean_mbit, label: "Mean task size (Mbit)",
+         values: [0.3, 0.5, 0.7, 0.9, 1.1], default: 0.75}
+  fig7: {key: scenario.channel.bandwidth_hz, label: "Bandwidth (Hz)",
+         values: [2.0e6, 6.0e6, 1.0e7, 1.4e7, 1.8e7], default: 1.0e7}
+
+profiles:                     # dotted overrides; `make repro PROFILE=smoke` selects one
+  smoke:                      # CI: the whole pipeline in minutes
+    evaluation.episodes: 2
+    sweeps.fig5.values: [2, 6]
+    sweeps.fig6.values: [0.5, 1.1]
+    sweeps.fig7.values: [2.0e6, 1.8e7]
+  default: {}
+  paper: {}

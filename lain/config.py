@@ -209,13 +209,39 @@ class Training(Strict):
     device: Literal["cpu", "cuda", "auto"]
 
 
+class Evaluation(Strict):
+    seed: int = Field(ge=0)          # evaluation episodes' seed, apart from training seeds
+    episodes: int = Field(ge=1)      # episodes per (method, setting)
+
+
+class Sweep(Strict):
+    key: str                         # dotted scenario key the sweep varies
+    label: str                       # axis label
+    values: tuple[float, ...] = Field(min_length=1)
+    default: float                   # the value of the default scenario
+
+
 class Params(Strict):
     scenario: Scenario
     baselines: Baselines
     training: Training
-    sweeps: dict[str, Any] = Field(default_factory=dict)
-    profiles: dict[str, Any] = Field(default_factory=dict)
-    evaluation: dict[str, Any] = Field(default_factory=dict)
+    evaluation: Evaluation
+    sweeps: dict[str, Sweep] = Field(default_factory=dict)
+    profiles: dict[str, dict[str, Any]] = Field(default_factory=dict)
+
+    @model_validator(mode="after")
+    def _sweep_keys_exist(self) -> "Params":
+        for name, sw in self.sweeps.items():
+            node: Any = self.model_dump()
+            for part in sw.key.split("."):
+                if not isinstance(node, dict) or part not in node:
+                    raise ValueError(f"sweeps.{name}.key: {sw.key!r} is not a parameter")
+                node = node[part]
+        return self
+
+    def sweep_setting(self, sweep: str, value: float) -> "Params":
+        """These params with one sweep's key set to `value` (validated like any override)."""
+        return with_overrides(self, {self.sweeps[sweep].key: value})
 
 
 # --- loading and error messages --------------------------------------------------------------
@@ -323,3 +349,15 @@ def load_params(path: str | Path = "params.yaml", overrides: Mapping[str, Any] |
             raise ConfigError(f"profile: must be one of {sorted(params.profiles)}, got {profile!r}")
         params = with_overrides(params, params.profiles[profile] or {})
     return with_overrides(params, overrides)
+
+
+def project_root(start: str | Path | None = None) -> Path:
+    """The nearest folder at or above `start` (default: cwd) holding params.yaml and dvc.yaml.
+
+    Notebooks chdir there first, so they run the same from notebooks/ (nbval, Jupyter) and
+    from the project root (papermill --cwd .)."""
+    here = Path(start or Path.cwd()).resolve()
+    for d in (here, *here.parents):
+        if (d / "params.yaml").exists() and (d / "dvc.yaml").exists():
+            return d
+    raise ConfigError(f"params: no params.yaml with a dvc.yaml beside it at or above {here}")

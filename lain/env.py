@@ -22,7 +22,7 @@ from lain.channel import abs_path_loss_db, db_to_linear, ground_gain, spectral_e
 from lain.config import Scenario
 from lain.world import TaskDraw, World, draw_tasks
 
-__all__ = ["BatchedEnv", "Step", "STATUS", "Assigner"]
+__all__ = ["BatchedEnv", "Step", "SlotView", "STATUS", "Assigner", "nearest_area"]
 
 # Task states; WAITING becomes EXPIRED or PENDING when the episode ends.
 WAITING, SUCCEEDED, LATE, EXPIRED, PENDING = range(5)
@@ -39,6 +39,22 @@ class Step:
     active: np.ndarray       # (E, U, k_pull) bool: the slot holds a task
     reward: np.ndarray       # (E, U) float32, reward of the step that produced this Step
     done: np.ndarray         # (E,) bool: that step ended the episode (obs is the next one's)
+
+
+@dataclass
+class SlotView:
+    """A read-only snapshot of one slot for rule-based offloaders and references."""
+    now_s: float
+    active: np.ndarray       # (E, U, K) the slot holds a task
+    bits: np.ndarray         # (E, U, K) task sizes (0 where empty)
+    deadline_s: np.ndarray   # (E, U, K) (-inf where empty)
+    se: np.ndarray           # (E, U, N) log2(1 + SNR) from each UAV to each node
+    work_s: np.ndarray       # (E, N) remaining work of each node at the slot start
+    avail: np.ndarray        # (E, U, D) action usable (local, UAVs in range, stations)
+    dest_node: np.ndarray    # (U, D) node of action a for UAV u
+    node_hz: np.ndarray      # (N,)
+    node_kappa: np.ndarray   # (N,)
+    pos: np.ndarray          # (E, U, 2)
 
 
 def nearest_area(env: "BatchedEnv") -> np.ndarray:
@@ -311,6 +327,18 @@ class BatchedEnv:
         c = self.world.area_xy[self.target]
         r = self.world.area_r[self.target]
         return ((self.pos - c) ** 2).sum(axis=-1) <= r ** 2
+
+    def slot_view(self) -> "SlotView":
+        """What a rule-based offloader may read at this slot (dense (E, U, K) task arrays)."""
+        E, U, K = self.n_envs, self.n_agents, self.k_pull
+        bits = np.zeros(E * U * K)
+        dl = np.full(E * U * K, -np.inf)
+        bits[self._act_idx], dl[self._act_idx] = self._act_bits, self._act_deadline
+        return SlotView(now_s=self.t * self.scenario.slot_s, active=self._active,
+                        bits=bits.reshape(E, U, K), deadline_s=dl.reshape(E, U, K),
+                        se=self._se, work_s=self.work, avail=self._avail,
+                        dest_node=self.world.dest_node, node_hz=self.world.node_hz,
+                        node_kappa=self.world.node_kappa, pos=self.pos)
 
     def queued_tasks(self, max_n: int | None = None):
         """The tasks waiting in each area's queue now: (bits, arrival_s, deadline_s, weight),

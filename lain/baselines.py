@@ -1,0 +1,162 @@
+"""Rule-based methods (paper Sec. V, SPEC 9) and sanity policies.
+
+A method is a pair (assigner, offloader). An assigner maps the env to a target area per
+(env, UAV); an offloader maps (env, step) to actions (E, U, k_pull). Baselines may read the
+env's slot snapshot (`env.slot_view()`); each threshold and weight comes from params.yaml and
+was set once from the paper's wording, never tuned against the learned methods.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from lain.auction import vcg_assignment
+from lain.config import Params, Scenario
+from lain.env import BatchedEnv, Step, nearest_area
+
+Offloader = Callable[[BatchedEnv, Step], np.ndarray]
+
+
+# --- sanity offloaders: one fixed destination, or random ------------------------------------
+def all_local(env: BatchedEnv, step: Step) -> np.ndarray:
+    return np.zeros(step.active.shape, np.int64)
+
+
+def all_abs(env: BatchedEnv, step: Step) -> np.ndarray:
+    return np.full(step.active.shape, env.n_dest - 1, np.int64)
+
+
+def _nearest_tbs_action(env: BatchedEnv) -> np.ndarray:
+    """(E, U) action index of each UAV's nearest TBS (actions U..U+B-1)."""
+    st = env.world.station_xyz[:env.scenario.n_tbs, :2]
+    d = np.linalg.norm(env.pos[:, :, None] - st[None, None], axis=-1)
+    return env.n_agents + d.argmin(axis=-1)
+
+
+def all_nearest_tbs(env: BatchedEnv, step: Step) -> np.ndarray:
+    return np.broadcast_to(_nearest_tbs_action(env)[..., None], step.active.shape).copy()
+
+
+class RandomMasked:
+    """Uniform over the allowed destinations of each task slot (seeded)."""
+
+    def __init__(self, seed: int = 0):
+        self.rng = np.random.default_rng(seed)
+
+    def __call__(self, env: BatchedEnv, step: Step) -> np.ndarray:
+        score = self.rng.random(step.action_mask.shape) * step.action_mask
+        return score.argmax(axis=-1)
+
+
+# --- MU-SO ------------------------------------------------------------------------------------
+def mu_so_assigner(env: BatchedEnv) -> np.ndarray:
+    """Max-utility matching: score = w_p proximity + w_u urgency, areas shared evenly.
+
+    proximity = 1 - distance / region diagonal; urgency of an area = sum over its waiting tasks
+    of tau / time-to-deadline (tasks due sooner weigh more), scaled by the largest area's.
+    The matching maximises the total score with ceil(U / M) places per area (Hungarian).
+    """
+    sc, w = env.scenario, env.world
+    a = sc.assignment
+    d = np.linalg.norm(env.pos[:, :, None] - w.area_xy[None, None], axis=-1)
+    proximity = 1.0 - d / (np.sqrt(2) * sc.region_m)
+    _, _, dl, weight = env.queued_tasks()
+    slack = np.maximum(dl - env.t * sc.slot_s, sc.slot_s)
+    pressure = (weight * sc.slot_s / slack).sum(axis=2)                     # (E, M)
+    urgency = pressure / np.maximum(pressure.max(axis=1, keepdims=True), 1e-12)
+    score = a.mu_so_w_proximity * proximity + a.mu_so_w_urgency * urgency[:, None, :]
+    places = -(-env.n_agents // env.n_areas)
+    return np.stack([vcg_assignment(score[e], places) for e in range(env.n_envs)])
+
+
+@dataclass(frozen=True)
+class MuSoOffloader:
+    """Static rule: a task larger than the threshold goes to the nearest TBS if that is within
+    `tbs_distance_m`, else to the ABS; smaller tasks run locally. Blind to queues and channels."""
+    size_threshold_bits: float
+    tbs_distance_m: float
+
+    def __call__(self, env: BatchedEnv, step: Step) -> np.ndarray:
+        v = env.slot_view()
+        st = env.world.station_xyz[:env.scenario.n_tbs, :2]
+        d = np.linalg.norm(env.pos[:, :, None] - st[None, None], axis=-1)
+        remote = np.where(d.min(axis=-1) <= self.tbs_distance_m, env.n_agents + d.argmin(-1),
+                          env.n_dest - 1)
+        return np.where(v.bits > self.size_threshold_bits, remote[..., None], 0).astype(np.int64)
+
+
+# --- LB-RBO -----------------------------------------------------------------------------------
+def lb_rbo_assigner(env: BatchedEnv) -> np.ndarray:
+    """Spread UAVs by area load: the (k+1)-th UAV of an area is worth load / (k + 1) tasks
+    (load = arrival rate x epoch + waiting tasks), less the arrivals it misses while flying
+    there; the assignment maximising the total is solved exactly (Hungarian)."""
+    sc, w = env.scenario, env.world
+    lam = np.array([a.arrival_rate for a in sc.areas])
+    load = lam[None] * sc.epoch_slots + env.queued_tasks()[3].sum(axis=2)   # (E, M)
+    d = np.linalg.norm(env.pos[:, :, None] - w.area_xy[None, None], axis=-1)
+    missed = lam * np.maximum(d - w.area_r, 0.0) / (w.speed * sc.slot_s)   # (E, U, M)
+    k = np.arange(env.n_agents)
+    value = load[:, None, :, None] / (k + 1.0) - missed[..., None]          # (E, U, M, U)
+    return np.stack([vcg_assignment(value[e], env.n_agents) for e in range(env.n_envs)])
+
+
+def lb_rbo_offloader(env: BatchedEnv, step: Step) -> np.ndarray:
+    """Each UAV sends its tasks one by one to the allowed node with the least expected
+    completion time: the node's backlog at the slot start, plus this UAV's own earlier choices
+    in the slot, plus the upload (its own uploads to that node share the bandwidth) and service.
+    It cannot see the other UAVs' choices in the same slot (SPEC 9)."""
+    v = env.slot_view()
+    sc = env.scenario
+    E, U, K, D = env.n_envs, env.n_agents, env.k_pull, env.n_dest
+    node = np.broadcast_to(v.dest_node, (E, U, D))
+    own = np.arange(U)[None, :, None] == node
+    base = np.take_along_axis(np.broadcast_to(v.work_s[:, None, :], (E, U, env.n_nodes)),
+                              node, axis=2)                                  # (E, U, D)
+    se = np.take_along_axis(v.se, node, axis=2)
+    hz = v.node_hz[node]
+    extra = np.zeros((E, U, D))
+    n_up = np.zeros((E, U, D))
+    out = np.zeros((E, U, K), np.int64)
+    e_i, u_i = np.meshgrid(np.arange(E), np.arange(U), indexing="ij")
+    for j in range(K):
+        bits = v.bits[:, :, j, None]
+        upload = np.where(own, 0.0, bits * (n_up + 1) / (sc.channel.bandwidth_hz * se))
+        finish = base + extra + upload + bits * sc.task.cycles_per_bit / hz
+        finish = np.where(v.avail, finish, np.inf)
+        choice = finish.argmin(axis=2)
+        act = v.active[:, :, j]
+        out[:, :, j] = np.where(act, choice, 0)
+        pick = (e_i[act], u_i[act], choice[act])
+        extra[pick] += upload[pick] + v.bits[:, :, j][act] * sc.task.cycles_per_bit / hz[pick]
+        n_up[pick] += ~own[pick]
+    return out
+
+
+# --- the method table -------------------------------------------------------------------------
+SANITY = {"all-local": all_local, "all-tbs": all_nearest_tbs, "all-abs": all_abs}
+ASSIGNERS = {"gm-sp": nearest_area, "mu-so": mu_so_assigner, "lb-rbo": lb_rbo_assigner}
+METHODS = ("gm-sp", "mu-so", "lb-rbo", "vcg+lb-rbo", "all-local", "all-tbs", "all-abs",
+           "random", "happo", "dhappo")
+
+
+def make_method(name: str, params: Params, seed: int = 0) -> tuple[object, Offloader | None]:
+    """(assigner, offloader) of a method by name; learned methods return offloader None
+    (their offloader comes from a checkpoint: lain.marl.load_policy)."""
+    b = params.baselines
+    if name == "gm-sp":
+        return "gm-sp", all_local
+    if name == "mu-so":
+        return "mu-so", MuSoOffloader(b.mu_so.size_threshold_mbit * 1e6, b.mu_so.tbs_distance_m)
+    if name == "lb-rbo":
+        return "lb-rbo", lb_rbo_offloader
+    if name == "vcg+lb-rbo":
+        return "vcg", lb_rbo_offloader
+    if name in SANITY:
+        return "vcg", SANITY[name]
+    if name == "random":
+        return "vcg", RandomMasked(seed)
+    if name in ("happo", "dhappo"):
+        return "vcg", None
+    raise ValueError(f"method: unknown {name!r}; allowed: {', '.join(METHODS)}")

@@ -1,0 +1,150 @@
+"""`python -m lain.bench {env,auction,train,bound} [--json]`: throughput, printed as a table.
+
+Benchmarks measure; tests assert behaviour. Numbers are medians of repeats measured in one run,
+so that ratios are meaningful on a noisy machine.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import sys
+import time
+
+import numpy as np
+
+
+def _machine() -> str:
+    return f"{platform.machine()}, {os.cpu_count()} cpu, python {platform.python_version()}"
+
+
+def _median_time(fn, repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return statistics.median(times)
+
+
+def bench_env(repeats: int = 3, slots: int = 100) -> dict:
+    """Agent-steps/s of BatchedEnv (random masked actions) at n_envs 1, 64, 512, and of the
+    same scenario stepped one episode at a time through the PettingZoo wrapper."""
+    from lain.config import load_params
+    from lain.env import BatchedEnv
+    from lain.pz import parallel_env
+
+    params = load_params()
+    sc = params.scenario
+    rows = []
+    for n_envs in (1, 64, 512):
+        env = BatchedEnv(sc, n_envs=n_envs, seed=0)
+        rng = np.random.default_rng(0)
+        step = env.reset()
+        # Actions are drawn before timing each step: only env.step is measured.
+        def episode():
+            nonlocal step
+            spent = 0.0
+            for _ in range(slots):
+                a = (rng.random(step.action_mask.shape) * step.action_mask).argmax(-1)
+                t = time.perf_counter()
+                step = env.step(a)
+                spent += time.perf_counter() - t
+            return spent
+        episode()                                                   # warm-up
+        spent = statistics.median(episode() for _ in range(repeats))
+        rows.append({"path": "BatchedEnv", "n_envs": n_envs,
+                     "agent_steps_per_s": n_envs * sc.n_uavs * slots / spent})
+    pz = parallel_env(params, seed=0)
+    rng = np.random.default_rng(0)
+
+    def pz_episode():
+        obs, _ = pz.reset(seed=0)
+        spent = 0.0
+        while pz.agents:
+            acts = {a: (rng.random((sc.k_pull, sc.n_dest)) * np.stack(obs[a]["action_mask"]))
+                    .argmax(-1) for a in pz.agents}
+            t = time.perf_counter()
+            obs, *_ = pz.step(acts)
+            spent += time.perf_counter() - t
+        return spent
+    spent = statistics.median(pz_episode() for _ in range(repeats))
+    one = sc.n_uavs * sc.slots / spent
+    rows.append({"path": "parallel_env (one episode at a time)", "n_envs": 1,
+                 "agent_steps_per_s": one})
+    best = max(r["agent_steps_per_s"] for r in rows if r["n_envs"] == 512)
+    return {"bench": "env", "machine": _machine(), "n_uavs": sc.n_uavs, "k_pull": sc.k_pull,
+            "rows": rows, "ratio_512_vs_one_at_a_time": best / one}
+
+
+def bench_auction(repeats: int = 15) -> dict:
+    """Time of one estimation + vcg round (with prices) at (U, M) = (6,4), (50,10), (200,20)."""
+    from lain.auction import place_values, estimate, vcg
+
+    rng = np.random.default_rng(0)
+    rows = []
+    for U, M in ((6, 4), (50, 10), (200, 20)):
+        n, A = 60, 3
+        fly = rng.uniform(0, 800, (1, U, M))
+        bits = rng.uniform(5e5, 1e6, (1, M, n))
+        arr = np.zeros((1, M, n))
+        dl = rng.integers(1, 5, (1, M, n)).astype(float)
+        wt = np.ones((1, M, n))
+        rate = rng.uniform(5e7, 2e8, (1, M, A))
+
+        def round_():
+            s, e, x = estimate(fly, 15.0, 60.0, 0.0, bits, arr, dl, wt, rate,
+                               np.array([3e9, 3e9, 4e9]), np.full(A, 1e-28), np.zeros((1, A)),
+                               2e9, 1e-28, np.zeros((1, U)), 0.5, 300.0)
+            v = place_values(s, e, x, 60.0 * fly / 15.0, np.full((1, U, M), 25.0), 3,
+                             1e-3, 1.0, 1.0)
+            return vcg(v[0], 3)
+        round_()
+        rows.append({"U": U, "M": M, "ms": 1e3 * _median_time(round_, repeats)})
+    return {"bench": "auction", "machine": _machine(), "rows": rows}
+
+
+def bench_train(as_json: bool = False) -> dict:
+    from lain.marl.bench import bench_train as run
+    return run(as_json)
+
+
+def _print(result: dict) -> None:
+    print(f"# lain.bench {result['bench']}  ({result['machine']})")
+    rows = result.get("rows", [])
+    if rows:
+        keys = list(rows[0])
+        print("  ".join(f"{k:>24s}" for k in keys))
+        for r in rows:
+            print("  ".join(f"{v:>24.1f}" if isinstance(v, float) else f"{str(v):>24s}"
+                            for v in r.values()))
+    for k, v in result.items():
+        if k not in ("bench", "machine", "rows"):
+            print(f"{k}: {v:.2f}" if isinstance(v, float) else f"{k}: {v}")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m lain.bench", description=__doc__)
+    ap.add_argument("what", choices=["env", "auction", "train", "bound"])
+    ap.add_argument("--json", action="store_true", help="print one JSON object")
+    args = ap.parse_args(argv)
+    if args.what == "env":
+        result = bench_env()
+    elif args.what == "auction":
+        result = bench_auction()
+    elif args.what == "train":
+        result = bench_train(args.json)
+    else:
+        from lain.bounds import bench_bound
+        result = bench_bound()
+    if args.json:
+        print(json.dumps(result))
+    else:
+        _print(result)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
