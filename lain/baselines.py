@@ -50,6 +50,12 @@ class RandomMasked:
         return score.argmax(axis=-1)
 
 
+def _match(env: BatchedEnv, values: np.ndarray, places: int) -> np.ndarray:
+    """Welfare-maximising matching per env; a UAV left unassigned keeps its current area."""
+    out = np.stack([vcg_assignment(values[e], places) for e in range(env.n_envs)])
+    return np.where(out >= 0, out, env.target)
+
+
 # --- MU-SO ------------------------------------------------------------------------------------
 def mu_so_assigner(env: BatchedEnv) -> np.ndarray:
     """Max-utility matching: score = w_p proximity + w_u urgency, areas shared evenly.
@@ -67,8 +73,7 @@ def mu_so_assigner(env: BatchedEnv) -> np.ndarray:
     pressure = (weight * sc.slot_s / slack).sum(axis=2)                     # (E, M)
     urgency = pressure / np.maximum(pressure.max(axis=1, keepdims=True), 1e-12)
     score = a.mu_so_w_proximity * proximity + a.mu_so_w_urgency * urgency[:, None, :]
-    places = -(-env.n_agents // env.n_areas)
-    return np.stack([vcg_assignment(score[e], places) for e in range(env.n_envs)])
+    return _match(env, score, places=-(-env.n_agents // env.n_areas))
 
 
 @dataclass(frozen=True)
@@ -99,7 +104,7 @@ def lb_rbo_assigner(env: BatchedEnv) -> np.ndarray:
     missed = lam * np.maximum(d - w.area_r, 0.0) / (w.speed * sc.slot_s)   # (E, U, M)
     k = np.arange(env.n_agents)
     value = load[:, None, :, None] / (k + 1.0) - missed[..., None]          # (E, U, M, U)
-    return np.stack([vcg_assignment(value[e], env.n_agents) for e in range(env.n_envs)])
+    return _match(env, value, places=env.n_agents)
 
 
 def lb_rbo_offloader(env: BatchedEnv, step: Step) -> np.ndarray:

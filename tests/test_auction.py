@@ -1,0 +1,84 @@
+"""Alg. 1 estimation on a hand-computed case, place values, and trajectories in the env."""
+import numpy as np
+import pytest
+
+from lain.auction import auction_values, estimate, place_values
+from lain.config import with_overrides
+from lain.env import BatchedEnv
+
+
+def _one_uav_two_tasks(remote_kappa=1e-28, deadlines=(10.5, 10.1)):
+    a = lambda *v: np.array(v, float)
+    return estimate(
+        fly_dist_m=a(150.0).reshape(1, 1, 1), speed=15.0, p_fly_w=85.0, now_s=0.0,
+        task_bits=a(1e6, 1e6).reshape(1, 1, 2), task_arrival_s=np.zeros((1, 1, 2)),
+        task_deadline_s=a(*deadlines).reshape(1, 1, 2), task_weight=np.ones((1, 1, 2)),
+        opt_rate_bps=a(1e8).reshape(1, 1, 1), opt_hz=a(3e9), opt_kappa=a(remote_kappa),
+        opt_work_s=np.zeros((1, 1)), local_hz=2e9, local_kappa=1e-28,
+        local_work_s=np.zeros((1, 1)), tx_power_w=0.5, cycles_per_bit=300.0)
+
+
+def test_alg1_hand_case_local_cheapest():
+    # T_fly = 150 / 15 = 10 s, E_fly = 85 W * 10 s = 850 J.
+    # Local: 1e-28 * (2e9)^2 * 3e8 = 0.12 J, 0.15 s; TBS: 0.5 * 1e6 / 1e8 + 0.27 = 0.275 J.
+    # Local is cheapest; both start at t = 10 s: 10.15 <= 10.5 succeeds, 10.15 > 10.1 fails.
+    s, e, x = _one_uav_two_tasks()
+    assert s[0, 0, 0] == 1.0
+    assert e[0, 0, 0] == pytest.approx(850.0 + 0.12)
+    assert x[0, 0, 0] == pytest.approx(0.15)
+
+
+def test_alg1_hand_case_offload_cheapest():
+    # With a free remote CPU (kappa 0) offloading costs 0.5 * 1e6 / 1e8 = 0.005 J < 0.12 J,
+    # and takes 1e6 / 1e8 + 3e8 / 3e9 = 0.11 s: 10.11 <= 10.5 and 10.11 <= 10.12 both succeed.
+    s, e, x = _one_uav_two_tasks(remote_kappa=0.0, deadlines=(10.5, 10.12))
+    assert s[0, 0, 0] == 2.0
+    assert e[0, 0, 0] == pytest.approx(850.0 + 2 * 0.005)
+    assert x[0, 0, 0] == pytest.approx(0.11)
+
+
+def test_place_values_marginal_tasks():
+    # cap = stay / mean_x = 15 / 0.15 = 100 tasks: the 1st UAV takes the one success, the 2nd
+    # adds none. Values = beta (g2 S - g1 E): 2 (1 - 0.001 * 850.12), 2 (0 - 0.001 * 850).
+    s, e, x = _one_uav_two_tasks()
+    v = place_values(s, e, x, np.full((1, 1, 1), 850.0), np.full((1, 1, 1), 15.0), 2,
+                     gamma1=1e-3, gamma2=1.0, beta=2.0)
+    np.testing.assert_allclose(v[0, 0, 0], [2 * (1 - 0.85012), 2 * (0 - 0.85)])
+    # Many successes: places split them in blocks of cap, non-increasing.
+    v = place_values(np.full((1, 1, 1), 250.0), np.full((1, 1, 1), 900.0), np.full((1, 1, 1), 0.1),
+                     np.full((1, 1, 1), 850.0), np.full((1, 1, 1), 10.0), 4, 0.0, 1.0, 1.0)
+    np.testing.assert_allclose(v[0, 0, 0], [100, 100, 50, 0])
+
+
+def test_auction_values_shape_and_monotone(params):
+    env = BatchedEnv(params.scenario, n_envs=3, seed=0, assigner="nearest")
+    env.reset()
+    v = auction_values(env)
+    assert v.shape == (3, params.scenario.n_uavs, params.scenario.n_areas, params.scenario.n_uavs)
+    assert (np.diff(v, axis=-1) <= 1e-12).all()
+
+
+@pytest.mark.parametrize("assigner", ["vcg", "paper-greedy"])
+def test_trajectory_straight_at_planned_speed_and_reaches_area(params, assigner):
+    sc = with_overrides(params, {"scenario.epoch_slots": 100}).scenario   # one auction
+    env = BatchedEnv(sc, n_envs=4, seed=2, assigner=assigner)
+    step = env.reset()
+    start, target = env.pos.copy(), env.target.copy()
+    path = [start]
+    for _ in range(sc.slots):
+        step = env.step(np.zeros(step.active.shape, int))
+        if step.done.any():
+            break
+        path.append(env.pos.copy())
+    path = np.array(path)
+    hop = np.linalg.norm(np.diff(path, axis=0), axis=-1)
+    assert (hop <= sc.flight.v_max * sc.slot_s + 1e-9).all()            # at most v_max
+    # straight line toward the area centre: every point on the segment start -> centre
+    centre = env.world.area_xy[target]
+    d = centre - start
+    cross = d[..., 0] * (path[..., 1] - start[..., 1]) - d[..., 1] * (path[..., 0] - start[..., 0])
+    assert np.abs(cross).max() <= 1e-6 * np.abs(d).max() ** 2 + 1e-6
+    # reached: inside the assigned disc at the end, and stopped there
+    r = env.world.area_r[target]
+    assert (np.linalg.norm(path[-1] - centre, axis=-1) <= r).all()
+    assert np.allclose(path[-1], path[-2])
