@@ -5,11 +5,24 @@ vars:
   - profile.yaml
 
 stages:
+  # Validates params.yaml first: a broken file stops here with the ConfigError message, before
+  # any later stage removes its earlier outputs. Every stage depends on the resolved params.
+  params:
+    cmd: python -m lain.config --profile ${profile} --out runs/params.json
+    deps:
+      - lain/config.py
+    params:
+      - params.yaml:
+    outs:
+      - runs/params.json:
+          cache: false
+
   table2:
     cmd: >-
       papermill notebooks/table2.ipynb runs/table2.ipynb -k python3 --cwd . --log-level ERROR
       -p profile ${profile} -p out figures/table2.md
     deps:
+      - runs/params.json
       - notebooks/table2.ipynb
       - lain/report.py
       - lain/config.py
@@ -27,6 +40,7 @@ stages:
       papermill notebooks/explore.ipynb runs/explore.ipynb -k python3 --cwd . --log-level ERROR
       -p profile ${profile} -p out_dir figures
     deps:
+      - runs/params.json
       - notebooks/explore.ipynb
       - lain
     params:
@@ -52,6 +66,7 @@ stages:
       papermill notebooks/baselines.ipynb runs/baselines.ipynb -k python3 --cwd .
       --log-level ERROR -p profile ${profile} -p out_dir figures -p results_dir results
     deps:
+      - runs/params.json
       - notebooks/baselines.ipynb
       - lain
     params:

@@ -361,3 +361,35 @@ def project_root(start: str | Path | None = None) -> Path:
         if (d / "params.yaml").exists() and (d / "dvc.yaml").exists():
             return d
     raise ConfigError(f"params: no params.yaml with a dvc.yaml beside it at or above {here}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """`python -m lain.config [--profile P] [--out resolved.json]`: validate params.yaml.
+
+    The pipeline's first stage: a broken params.yaml stops `dvc repro` here, with the
+    ConfigError message, before any stage deletes its earlier outputs."""
+    import argparse
+    import json
+    import sys
+
+    ap = argparse.ArgumentParser(prog="python -m lain.config")
+    ap.add_argument("--params", default="params.yaml")
+    ap.add_argument("--profile", default=None)
+    ap.add_argument("--out", default=None, help="write the resolved params as JSON")
+    args = ap.parse_args(argv)
+    try:
+        params = load_params(args.params, profile=args.profile)
+    except ConfigError as exc:
+        print(f"ConfigError: {exc}", file=sys.stderr)
+        return 1
+    if args.out:
+        out = Path(args.out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = out.with_suffix(out.suffix + ".tmp")
+        tmp.write_text(json.dumps(params.model_dump(mode="json"), indent=1, sort_keys=True))
+        tmp.replace(out)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
