@@ -19,9 +19,10 @@ $(STAMP): environment.lock pyproject.toml
 
 venv: $(STAMP)
 
-# Select the profile (smoke | default | paper) for dvc: profile.yaml is what dvc.yaml reads.
-profile.yaml: FORCE
-	@echo "profile: $(PROFILE)" | cmp -s - $@ || echo "profile: $(PROFILE)" > $@
+# Select the profile (smoke | default | paper): profile.yaml (what dvc.yaml reads: the profile's
+# name and the lists its matrix stages expand) is rewritten only when it changes.
+profile.yaml: FORCE venv
+	$(BIN)/python -m lain.experiments $(PROFILE)
 
 repro: venv profile.yaml
 	$(BIN)/dvc repro

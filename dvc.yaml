@@ -92,3 +92,141 @@ stages:
           cache: false
       - figures/baselines_fig7.png:
           cache: false
+
+  # --- learned methods: one run per method x setting x seed (lain/experiments.py) ----------
+  train:
+    matrix:
+      method: [happo, dhappo]
+      setting: ${settings}
+      seed: ${seeds}
+    cmd: >-
+      papermill notebooks/train.ipynb runs/train/${item.method}-${item.setting}-${item.seed}.ipynb
+      -k python3 --cwd . --log-level ERROR -p profile ${profile} -p method ${item.method}
+      -p setting ${item.setting} -p seed ${item.seed} -p progress False
+      -p out_dir models/${item.method}/${item.setting}/${item.seed}
+    deps:
+      - runs/params.json
+      - notebooks/train.ipynb
+      - lain/marl
+      - lain/env.py
+      - lain/world.py
+      - lain/channel.py
+      - lain/energy.py
+      - lain/auction.py
+      - lain/experiments.py
+    params:
+      - scenario
+      - training
+      - profiles.${profile}
+    outs:
+      - runs/train/${item.method}-${item.setting}-${item.seed}.ipynb
+      - models/${item.method}/${item.setting}/${item.seed}
+
+  # Fig. 4: D-HAPPO variants on the default setting.
+  train_fig4:
+    matrix:
+      variant: ${fig4_variants}
+      seed: ${seeds}
+    cmd: >-
+      papermill notebooks/train.ipynb runs/train/fig4-${item.variant}-${item.seed}.ipynb
+      -k python3 --cwd . --log-level ERROR -p profile ${profile} -p method dhappo
+      -p variant ${item.variant} -p seed ${item.seed} -p progress False
+      -p out_dir models/fig4/${item.variant}/${item.seed}
+    deps:
+      - runs/params.json
+      - notebooks/train.ipynb
+      - lain/marl
+      - lain/env.py
+      - lain/world.py
+      - lain/channel.py
+      - lain/energy.py
+      - lain/auction.py
+      - lain/experiments.py
+    params:
+      - scenario
+      - training
+      - experiments.fig4.${item.variant}
+      - profiles.${profile}
+    outs:
+      - runs/train/fig4-${item.variant}-${item.seed}.ipynb
+      - models/fig4/${item.variant}/${item.seed}
+
+  # One point of a sweep: the five methods and the references on the evaluation episodes.
+  evaluate:
+    foreach: ${points}
+    do:
+      cmd: >-
+        papermill notebooks/evaluate.ipynb runs/evaluate/${key}.ipynb -k python3 --cwd .
+        --log-level ERROR -p profile ${profile} -p sweep ${item.sweep} -p setting ${item.setting}
+        -p require_checkpoints True -p out results/${item.sweep}/${item.setting}.csv
+      deps:
+        - runs/params.json
+        - notebooks/evaluate.ipynb
+        - lain
+        - models/happo/${item.setting}
+        - models/dhappo/${item.setting}
+      params:
+        - scenario
+        - baselines
+        - evaluation
+        - profiles.${profile}
+      outs:
+        - runs/evaluate/${key}.ipynb
+        - results/${item.sweep}/${item.setting}.csv
+
+  fig4:
+    cmd: >-
+      papermill notebooks/fig4.ipynb runs/fig4.ipynb -k python3 --cwd . --log-level ERROR
+      -p profile ${profile} -p out_dir figures
+    deps:
+      - runs/params.json
+      - notebooks/fig4.ipynb
+      - lain/plots.py
+      - lain/experiments.py
+      - models/dhappo/default
+      - models/fig4
+    outs:
+      - runs/fig4.ipynb
+      - figures/fig4.pdf:
+          cache: false
+      - figures/fig4.png:
+          cache: false
+
+  fig:
+    foreach: [fig5, fig6, fig7]
+    do:
+      cmd: >-
+        papermill notebooks/${item}.ipynb runs/${item}.ipynb -k python3 --cwd . --log-level ERROR
+        -p profile ${profile} -p results_dir results -p out_dir figures
+      deps:
+        - runs/params.json
+        - notebooks/${item}.ipynb
+        - lain/plots.py
+        - lain/experiments.py
+        - results/${item}
+      params:
+        - sweeps.${item}
+      outs:
+        - runs/${item}.ipynb
+        - figures/${item}.pdf:
+            cache: false
+        - figures/${item}.png:
+            cache: false
+
+  report:
+    cmd: >-
+      papermill notebooks/report.ipynb runs/report.ipynb -k python3 --cwd . --log-level ERROR
+      -p profile ${profile} -p results_dir results -p out figures/claims.md
+    deps:
+      - runs/params.json
+      - notebooks/report.ipynb
+      - lain/claims.py
+      - lain/experiments.py
+      - results
+      - models/happo/default
+      - models/dhappo/default
+      - models/fig4
+    outs:
+      - runs/report.ipynb
+      - figures/claims.md:
+          cache: false

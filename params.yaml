@@ -74,27 +74,40 @@ baselines:                    # set once from the paper's wording (Sec. V), neve
     tbs_distance_m: 300.0     # ... to the nearest TBS if it is this close, else to the ABS
 
 training:                     # HAPPO / D-HAPPO (SPEC 10); HARL's HAPPO defaults where the paper is silent
-  n_envs: 32                  # episodes collected in parallel (BatchedEnv, no subprocesses)
-  total_env_steps: 200000     # env-steps = slots of one episode, all agents
-  ppo_epochs: 5               # HARL default
-  minibatch_size: 128         # Table II: batch size 128
-  clip: 0.2                   # HARL default
+  n_envs: 16                  # episodes collected in parallel (BatchedEnv, no subprocesses); one update
+                              # = one whole episode of each: n_envs * scenario.slots env-steps (HARL's
+                              # n_rollout_threads x episode_length, here 16 x 100)
+  total_env_steps: 12800      # env-steps per run (one = one slot of one episode): 8 updates; sized so
+                              # that `make repro` fits 60 min on 2 cores (README, Budgets)
+  ppo_epochs: 5               # HARL default (ppo_epoch = critic_epoch = 5); used for actors and critic
+  minibatch_size: 128         # Table II: batch size 128 = Alg. 3's minibatch D. Actor: <= 128 of that
+                              # agent's transitions with an active task slot (inactive ones carry no
+                              # decision: HARL's active masks), ceil(n/128) nearly equal parts per epoch;
+                              # critic: <= 128 states. (HARL's own default is one minibatch = the whole
+                              # rollout; faster on a CPU: python -m lain.bench train)
+  clip: 0.2                   # HARL default; also the value-loss clip (HARL uses one clip_param)
   gamma: 0.99                 # HARL default
   gae_lambda: 0.95            # HARL default
-  entropy_coef: 0.01          # HARL default
+  entropy_coef: 0.01          # HARL default; times the entropy of an agent's joint action (sum over its
+                              # active task slots), as its log-prob is the sum over those slots
   actor_lr: 5.0e-4            # SPEC 10: Fig. 4b's best (Table II's 1e-4 is the grid's low end)
   critic_lr: 5.0e-4           # HARL default
   hidden: 128                 # SPEC 10
   activation: tanh            # SPEC 10
   latent_dim: 32              # SPEC 10
   diffusion_steps: 5          # SPEC 10: K
-  diffusion_loss_weight: 0.01 # SPEC 10: small auxiliary weight (0 allowed)
+  diffusion_loss_weight: 0.01 # SPEC 10: small auxiliary weight (0 allowed) of L_diff (Eq. 40), whose target
+                              # is the latent the action was decoded from, weighted by positive advantage
   max_grad_norm: 10.0         # HARL default
-  huber_delta: 10.0           # HARL default
-  value_norm: true            # HARL default
-  checkpoint_every_updates: 5
-  torch_threads: 1
-  device: cpu                 # cpu | cuda | auto
+  huber_delta: 10.0           # HARL default (Huber value loss, clipped: use_clipped_value_loss)
+  value_norm: true            # HARL default (ValueNorm, beta 0.99999)
+  action_aggregation: prod    # HARL default: an agent's ratio (and its factor) is its joint action's, the
+                              # product over its active task slots; `mean` (HARL's other option) averages
+                              # the per-slot ratios. With 5 epochs x minibatch 128 the joint ratios of
+                              # ~15 slots drift far from 1 and the factor M of a few samples explodes
+  checkpoint_every_updates: 2 # and at the end; atomic writes; a rerun resumes from the checkpoint
+  torch_threads: 1            # torch.set_num_threads: the nets are small, 2 threads gain nothing on 2 cores
+  device: cpu                 # cpu | cuda | auto (cuda without CUDA is an error; auto falls back to cpu)
 
 evaluation:
   seed: 1000                  # evaluation episodes are drawn from this seed: the same for every method
@@ -107,11 +120,37 @@ sweeps:                       # Figs. 5-7 (SPEC 11)
   fig7: {key: scenario.channel.bandwidth_hz, label: "Bandwidth (Hz)",
          values: [2.0e6, 6.0e6, 1.0e7, 1.4e7, 1.8e7], default: 1.0e7}
 
+experiments:                  # what the pipeline trains (lain/experiments.py)
+  seeds: [0, 1]               # training seeds per (method, setting); curves show 95% bands over them
+  fig4_variants: [act_relu, act_sigmoid, act_selu, act_leaky_relu, lr_1e-4, lr_1e-3, lr_5e-3,
+                  hid_64, hid_256, hid_512, hid_1024, lat_8, lat_16, lat_64, lat_128]
+  fig4:                       # Fig. 4: D-HAPPO on the default setting, one change each (SPEC 11)
+    act_relu: {panel: activation, overrides: {training.activation: relu}}
+    act_sigmoid: {panel: activation, overrides: {training.activation: sigmoid}}
+    act_selu: {panel: activation, overrides: {training.activation: selu}}
+    act_leaky_relu: {panel: activation, overrides: {training.activation: leaky_relu}}
+    lr_1e-4: {panel: actor_lr, overrides: {training.actor_lr: 1.0e-4}}
+    lr_1e-3: {panel: actor_lr, overrides: {training.actor_lr: 1.0e-3}}
+    lr_5e-3: {panel: actor_lr, overrides: {training.actor_lr: 5.0e-3}}
+    hid_64: {panel: hidden, overrides: {training.hidden: 64}}
+    hid_256: {panel: hidden, overrides: {training.hidden: 256}}
+    hid_512: {panel: hidden, overrides: {training.hidden: 512}}
+    hid_1024: {panel: hidden, overrides: {training.hidden: 1024}}
+    lat_8: {panel: latent_dim, overrides: {training.latent_dim: 8}}
+    lat_16: {panel: latent_dim, overrides: {training.latent_dim: 16}}
+    lat_64: {panel: latent_dim, overrides: {training.latent_dim: 64}}
+    lat_128: {panel: latent_dim, overrides: {training.latent_dim: 128}}
+
 profiles:                     # dotted overrides; `make repro PROFILE=smoke` selects one
   smoke:                      # CI: the whole pipeline in minutes
     evaluation.episodes: 2
+    experiments.seeds: [0]
+    experiments.fig4_variants: [act_relu, lat_16]
+    training.n_envs: 4
+    training.total_env_steps: 800
+    training.checkpoint_every_updates: 1
     sweeps.fig5.values: [2, 6]
-    sweeps.fig6.values: [0.5, 1.1]
-    sweeps.fig7.values: [2.0e6, 1.8e7]
+    sweeps.fig6.values: [1.1]
+    sweeps.fig7.values: [1.8e7]
   default: {}
   paper: {}

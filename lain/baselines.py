@@ -139,11 +139,72 @@ def lb_rbo_offloader(env: BatchedEnv, step: Step) -> np.ndarray:
     return out
 
 
+# --- coord-greedy: a centralised reference (not a competitor) ---------------------------------
+def coord_greedy(env: BatchedEnv, step: Step) -> np.ndarray:
+    """Centralised greedy REFERENCE: it sees every UAV's tasks and choices in the slot, which no
+    decentralised agent does. Deterministic (no randomness).
+
+    Order: the slot's tasks are decided one at a time in (UAV index, task slot) order, the env's
+    FIFO order at every node (lain/env.py `_fifo`), so each decision joins the end of its node's
+    queue. For each task, the allowed destination that meets the deadline with the earliest
+    finish wins (ties within 1 ns: least energy); a task no destination can finish in time runs
+    "local", where it is dropped as late without using bandwidth. Counted per (env, node) over
+    the slot's earlier choices: W at the slot start, the service and upload time already added,
+    and the number n of uploads it receives. With n uploads each gets B / n, so a queue's task j
+    finishes at t0 + W + n PU_j + PC_j (PU_j, PC_j: prefix sums of full-band upload d / (B se)
+    and service c d / f); an upload is admitted only if it and every task already admitted on
+    that node still meet their deadlines with n + 1 (a per-node cap on n). These estimates are
+    the env's own formulas, so what coord-greedy admits the env admits (up to float round-off).
+    """
+    v = env.slot_view()
+    sc = env.scenario
+    E, U, K, N = env.n_envs, env.n_agents, env.k_pull, env.n_nodes
+    t0, band, cpb, p_tx = v.now_s, sc.channel.bandwidth_hz, sc.task.cycles_per_bit, \
+        sc.channel.tx_power_w
+    w0 = v.work_s
+    up_sum, svc_sum = np.zeros((E, N)), np.zeros((E, N))
+    n_up, n_cap = np.zeros((E, N)), np.full((E, N), np.inf)
+    out = np.zeros((E, U, K), np.int64)
+    ei = np.arange(E)
+    eps = 1e-9
+    for u in range(U):
+        nodes = v.dest_node[u]                                   # (D,) node of each action
+        remote = nodes != u
+        hz, kap = v.node_hz[nodes], v.node_kappa[nodes]
+        se, avail = v.se[:, u, nodes], v.avail[:, u]             # (E, D)
+        for j in range(K):
+            act = v.active[:, u, j]
+            if not act.any():
+                break                                            # active slots are a prefix
+            bits, dl = v.bits[:, u, j, None], v.deadline_s[:, u, j, None]
+            up = np.where(remote, bits / (band * se), 0.0)       # full-band upload time
+            svc = bits * cpb / hz
+            n_new = n_up[:, nodes] + remote
+            finish = t0 + w0[:, nodes] + n_new * (up_sum[:, nodes] + up) + svc_sum[:, nodes] + svc
+            ok = avail & (finish <= dl - eps) & (n_new <= n_cap[:, nodes])
+            f = np.where(ok, finish, np.inf)
+            tie = ok & (f <= f.min(axis=1, keepdims=True) + 1e-9)
+            energy = kap * hz ** 2 * bits * cpb + p_tx * n_new * up
+            choice = np.where(tie, energy, np.inf).argmin(axis=1)
+            adm = act & ok.any(axis=1)
+            out[:, u, j] = np.where(adm, choice, 0)
+            e, c = ei[adm], choice[adm]
+            n = nodes[c]
+            up_sum[e, n] += up[e, c]
+            svc_sum[e, n] += svc[e, c]
+            n_up[e, n] += remote[c]
+            pu = up_sum[e, n]
+            room = dl[e, 0] - t0 - w0[e, n] - svc_sum[e, n] - eps
+            lim = np.floor(np.divide(room, pu, out=np.full_like(pu, np.inf), where=pu > 0))
+            n_cap[e, n] = np.minimum(n_cap[e, n], lim)
+    return out
+
+
 # --- the method table -------------------------------------------------------------------------
 SANITY = {"all-local": all_local, "all-tbs": all_nearest_tbs, "all-abs": all_abs}
 ASSIGNERS = {"gm-sp": nearest_area, "mu-so": mu_so_assigner, "lb-rbo": lb_rbo_assigner}
 METHODS = ("gm-sp", "mu-so", "lb-rbo", "vcg+lb-rbo", "all-local", "all-tbs", "all-abs",
-           "random", "happo", "dhappo")
+           "random", "coord-greedy", "happo", "dhappo")
 
 
 def make_method(name: str, params: Params, seed: int = 0) -> tuple[object, Offloader | None]:
@@ -162,6 +223,8 @@ def make_method(name: str, params: Params, seed: int = 0) -> tuple[object, Offlo
         return "vcg", SANITY[name]
     if name == "random":
         return "vcg", RandomMasked(seed)
+    if name == "coord-greedy":                  # centralised reference, not a competitor
+        return "vcg", coord_greedy
     if name in ("happo", "dhappo"):
         return "vcg", None
     raise ValueError(f"method: unknown {name!r}; allowed: {', '.join(METHODS)}")

@@ -204,6 +204,9 @@ class Training(Strict):
     max_grad_norm: float = Field(gt=0)
     huber_delta: float = Field(gt=0)
     value_norm: bool
+    # How an agent's ratio over its k_pull task slots aggregates (HARL's action_aggregation):
+    # prod = the joint action's ratio (HARL's default), mean = mean of the per-slot ratios.
+    action_aggregation: Literal["prod", "mean"] = "prod"
     checkpoint_every_updates: int = Field(ge=1)
     torch_threads: int = Field(ge=1)
     device: Literal["cpu", "cuda", "auto"]
@@ -221,11 +224,31 @@ class Sweep(Strict):
     default: float                   # the value of the default scenario
 
 
+class Variant(Strict):
+    """A Fig. 4 D-HAPPO training variant: the panel it belongs to and its overrides."""
+    panel: Literal["activation", "actor_lr", "hidden", "latent_dim"]
+    overrides: dict[str, Any]
+
+
+class Experiments(Strict):
+    seeds: tuple[int, ...] = Field(min_length=1)       # training seeds per (method, setting)
+    fig4: dict[str, Variant] = Field(default_factory=dict)
+    fig4_variants: tuple[str, ...] = ()                  # which fig4 entries the profile trains
+
+    @model_validator(mode="after")
+    def _variants_exist(self) -> "Experiments":
+        unknown = [v for v in self.fig4_variants if v not in self.fig4]
+        if unknown:
+            raise ValueError(f"fig4_variants: unknown {unknown}; allowed: {sorted(self.fig4)}")
+        return self
+
+
 class Params(Strict):
     scenario: Scenario
     baselines: Baselines
     training: Training
     evaluation: Evaluation
+    experiments: Experiments
     sweeps: dict[str, Sweep] = Field(default_factory=dict)
     profiles: dict[str, dict[str, Any]] = Field(default_factory=dict)
 

@@ -117,6 +117,7 @@ class BatchedEnv:
             self.dest = np.full((E, M, C), -1, np.int16)
             self.dispatcher = np.full((E, M, C), -1, np.int16)
             self.t_cp = np.full((E, M, C), np.nan)
+            self.dispatch_s = np.full((E, M, C), np.nan)
             self.inside_log = np.zeros((E, sc.slots, M), np.int16)   # UAVs inside each area
         self.head = np.zeros((E, M), np.int64)
         self.pos = self.tasks.start_xy.copy()
@@ -130,6 +131,8 @@ class BatchedEnv:
                                              "n_late")}
         self._earlier = np.tril(np.ones((U, U), bool), k=-1)      # u' < u
         self._eye_m = np.eye(M, dtype=np.float32)
+        # Queue ids e * N + node sort with numpy's radix sort when they fit 16 bits.
+        self._key_dtype = np.uint16 if E * self.n_nodes <= np.iinfo(np.uint16).max else np.int64
         self.target = np.zeros((E, U), np.int64)
         self.target = self.assigner(self)
         self._pull()
@@ -216,16 +219,35 @@ class BatchedEnv:
         node = w.dest_node.reshape(-1)[u * self.n_dest + chosen]
         offload = node != u
         key = e * N + node                                   # (env, node) queue id
-        # Bandwidth of a receiving node is shared equally by the uploads sent to it this slot;
-        # the share is fixed by the slot's decisions (a sender knows it when it starts).
-        n_up = np.bincount(key[offload], minlength=E * N)
-        rate = sc.channel.bandwidth_hz / np.maximum(n_up[key], 1) \
-            * self._se.reshape(-1)[eu * N + node]
+        # Bandwidth of a receiving node is shared equally by its uploads of the slot. Admission
+        # (FIFO, t_cp <= deadline) is decided with the share of every upload sent to the node;
+        # a late task then uses no bandwidth (SPEC 3): the admitted uploads share it among
+        # themselves, which only shortens their completion times, so they stay admitted.
+        se = self._se.reshape(-1)[eu * N + node]
         bits = self._act_bits
-        upload = np.where(offload, bits / rate, 0.0)
         cycles = bits * sc.task.cycles_per_bit
-        busy = upload + cycles / w.node_hz[node]
-        t_cp, ok = self._fifo(key, busy, self._act_deadline, self.t * sc.slot_s)
+        serve = cycles / w.node_hz[node]
+        t0 = self.t * sc.slot_s
+
+        def upload_s(sending):
+            n_up = np.bincount(key[sending], minlength=E * N)
+            share = sc.channel.bandwidth_hz / np.maximum(n_up[key], 1)
+            return np.where(offload, bits / (share * se), 0.0)
+
+        order = np.argsort(key.astype(self._key_dtype), kind="stable")
+        t_cp, ok = self._fifo(key, upload_s(offload) + serve, self._act_deadline, t0, order)
+        upload = upload_s(offload & ok)
+        busy = np.where(ok, upload + serve, 0.0)
+        # Admitted tasks run back to back from the node's backlog: t_cp = t0 + W + cumsum(busy).
+        done = np.empty_like(busy)
+        done[order] = np.cumsum(busy[order])
+        first = np.zeros(E * N)
+        sk = key[order]
+        starts = np.r_[0, np.flatnonzero(np.diff(sk)) + 1] if sk.size else np.zeros(0, int)
+        first[sk[starts]] = done[order][starts] - busy[order][starts]
+        t_cp = np.where(ok, np.minimum(t0 + self.work.reshape(-1)[key] + done - first[key], t_cp),
+                        t_cp)
+        self.work = self.work + np.bincount(key, weights=busy, minlength=E * N).reshape(E, N)
         # Energy of succeeded tasks only (late ones are dropped at dispatch and cost nothing).
         energy = np.where(ok, w.node_kappa[node] * w.node_hz[node] ** 2 * cycles
                           + sc.channel.tx_power_w * upload, 0.0)
@@ -238,6 +260,7 @@ class BatchedEnv:
             self.dest.reshape(-1)[ti] = node
             self.dispatcher.reshape(-1)[ti] = u
             self.t_cp.reshape(-1)[ti] = t_cp
+            self.dispatch_s.reshape(-1)[ti] = t0
         a = self.acc
         a["energy_proc_j"] += e_agent.sum(axis=1)
         n_ok = s_agent.sum(axis=1)
@@ -249,30 +272,28 @@ class BatchedEnv:
         a["episode_reward"] += reward.mean(axis=1)
         return reward
 
-    def _fifo(self, key, busy, deadline, t0):
+    def _fifo(self, key, busy, deadline, t0, order):
         """Sequential FIFO admission per node, vectorised across all (env, node) queues.
 
-        Tasks sent to one node in one slot queue in (UAV index, task slot) order. A task's t_cp
-        is t0 + W + busy, W the node's remaining work when its turn comes; it is admitted (W +=
-        busy: the node is busy until t_cp) iff t_cp <= deadline. Queues are independent, so the
-        loop runs over queue positions only (at most U * k_pull, usually a handful).
+        Tasks sent to one node in one slot queue in (UAV index, task slot) order (`order` sorts
+        them by queue, stably). A task's t_cp is t0 + W + busy, W the node's remaining work when
+        its turn comes; it is admitted (W += busy: the node is busy until t_cp) iff t_cp <=
+        deadline. Queues are independent, so the loop runs over queue positions only (at most
+        U * k_pull, usually a handful), longest queues first. Returns (t_cp, admitted).
         """
         n = key.size
         t_cp, ok = np.empty(n), np.zeros(n, bool)
         if n == 0:
             return t_cp, ok
         Q = self.n_envs * self.n_nodes
-        small = np.uint16 if Q <= np.iinfo(np.uint16).max else np.int64   # radix sort when small
-        order = np.argsort(key.astype(small), kind="stable")
         skey = key[order]
         counts = np.bincount(skey, minlength=Q)
         rank = np.arange(n) - (np.cumsum(counts) - counts)[skey]
-        # Longest queues first, so that position p only touches the queues that long.
-        by_len = np.argsort((counts.max() - counts).astype(small), kind="stable")
+        by_len = np.argsort((counts.max() - counts).astype(self._key_dtype), kind="stable")
         row = np.empty(Q, np.int64)
         row[by_len] = np.arange(Q)
-        n_long = np.searchsorted(-counts[by_len], -np.arange(int(counts.max())), side="left")
         depth = int(counts.max())
+        n_long = np.searchsorted(-counts[by_len], -np.arange(depth), side="left")
         slot = row[skey] * depth + rank
         pad_busy = np.zeros(Q * depth)
         pad_dl = np.full(Q * depth, -np.inf)
@@ -287,7 +308,6 @@ class BatchedEnv:
             adm = tcp <= pad_dl[:q, p]
             np.copyto(work[:q], tcp - t0, where=adm)
             pad_tcp[:q, p], pad_ok[:q, p] = tcp, adm
-        self.work.reshape(-1)[by_len] = work
         t_cp[order], ok[order] = pad_tcp.reshape(-1)[slot], pad_ok.reshape(-1)[slot]
         return t_cp, ok
 
@@ -536,6 +556,6 @@ class BatchedEnv:
             "size_bits": tk.size_bits[e, m, i], "cycles_per_bit": sc.task.cycles_per_bit,
             "dispatcher": names[np.where(disp >= 0, disp, len(names) - 1)],
             "destination": names[np.where(dest >= 0, dest, len(names) - 1)],
-            "t_cp_s": self.t_cp[e, m, i],
+            "dispatch_s": self.dispatch_s[e, m, i], "t_cp_s": self.t_cp[e, m, i],
             "status": np.array(STATUS)[self.status[e, m, i]],
         })

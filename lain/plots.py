@@ -80,3 +80,30 @@ def save(fig, path_stem: str | Path) -> list[Path]:
     fig.savefig(out[1], metadata={"Software": None})
     plt.close(fig)
     return out
+
+
+def curve_band(curves: list[pd.DataFrame], x: str = "env_steps", y: str = "episode_reward",
+               points: int = 50):
+    """Mean and 95% band over seeds of training curves, on a common grid of `x`."""
+    curves = [c for c in curves if len(c)]
+    if not curves:
+        return np.array([]), np.array([]), np.array([])
+    hi = min(c[x].max() for c in curves)
+    lo = max(c[x].min() for c in curves)
+    grid = np.linspace(lo, hi, points) if hi > lo else np.array([lo])
+    ys = np.stack([np.interp(grid, c[x], c[y]) for c in curves])
+    stats = [mean_ci(ys[:, i]) for i in range(grid.size)]
+    return grid, np.array([s[0] for s in stats]), np.array([s[1] for s in stats])
+
+
+def curves_panel(ax, groups: dict[str, list[pd.DataFrame]], title: str) -> None:
+    """One Fig. 4 panel: a mean curve with a 95% band over seeds per group."""
+    for i, (label, curves) in enumerate(groups.items()):
+        gx, mu, hw = curve_band(curves)
+        if gx.size == 0:
+            continue
+        ax.plot(gx, mu, color=f"C{i}", label=f"{label} (n={len(curves)})")
+        ax.fill_between(gx, mu - hw, mu + hw, color=f"C{i}", alpha=0.15, linewidth=0)
+    ax.set(title=title, xlabel="environment steps", ylabel="episode reward")
+    if groups:
+        ax.legend(fontsize=7)

@@ -90,6 +90,32 @@ def test_late_task_is_dropped_and_costs_nothing(params):
                                np.cumsum(ok.sort_values("task_id").size_bits * 300 / 2e9))
 
 
+def test_late_uploads_give_their_bandwidth_back(params):
+    """Admission uses the share of every upload sent to the node; the admitted uploads then
+    share the bandwidth among themselves only (a late task uses no bandwidth, SPEC 3)."""
+    sc = one_area_everywhere(params, backlog=40, **{"scenario.n_uavs": 1, "scenario.k_pull": 40,
+                                                   "scenario.task.deadline_slots_min": 1,
+                                                   "scenario.task.deadline_slots_max": 1})
+    env = BatchedEnv(sc, n_envs=1, seed=5, assigner="nearest", ledger=True)
+    step = env.reset()
+    pos = env.pos[0, 0].copy()
+    a = np.zeros(step.active.shape, int)
+    a[step.active] = 1                                                  # all to TBS 0
+    step = env.step(a)
+    for _ in range(sc.slots - 1):
+        step = env.step(np.zeros(step.active.shape, int))
+    led = env.ledger()
+    first = led[led.dispatch_s == 0.0].sort_values("task_id")
+    ok = first[first.status == "succeeded"]
+    assert 0 < len(ok) < len(first) == 40                               # some late, some not
+    tbs = sc.tbs[0]
+    d = np.sqrt((pos[0] - tbs.x) ** 2 + (pos[1] - tbs.y) ** 2 + (30.0 - tbs.height) ** 2)
+    se = spectral_efficiency(0.5, ground_gain(d, -50.0), dbm_to_w(-114.0))
+    rate = 1e7 / len(ok) * se                                           # shared by the admitted
+    busy = ok.size_bits.to_numpy() / rate + ok.size_bits.to_numpy() * 300 / 3e9
+    np.testing.assert_allclose(ok.t_cp_s.to_numpy(), np.cumsum(busy), rtol=1e-9)
+
+
 @given(seed=st.integers(0, 10_000), n_uavs=st.integers(1, 12),
        bandwidth=st.floats(1e6, 2e7), k_pull=st.integers(1, 8),
        assigner=st.sampled_from(["nearest", "vcg", "paper-greedy"]))
@@ -114,7 +140,7 @@ def test_invariants_random(params, seed, n_uavs, bandwidth, k_pull, assigner):
     led, met = env.ledger(), env.metrics()
     # every task ends in exactly one state
     assert set(led.status) <= {"succeeded", "late", "expired", "pending"}
-    assert len(led) == met.n_tasks.sum() and led.task_id.is_unique is False or True
+    assert len(led) == met.n_tasks.sum()
     assert not led.duplicated(["env", "episode", "task_id"]).any()
     # succeeded iff t_cp <= deadline, for every dispatched task
     disp = led[led.status.isin(["succeeded", "late"])]

@@ -43,7 +43,8 @@ def smoke(tmp_path_factory):
         dst.parent.mkdir(parents=True, exist_ok=True)
         shutil.copy2(ROOT / f, dst)
     shutil.rmtree(work / "figures", ignore_errors=True)
-    (work / "profile.yaml").write_text("profile: smoke\n")
+    (work / "dvc.lock").unlink(missing_ok=True)          # the committed lock is the default run's
+    subprocess.run([sys.executable, "-m", "lain.experiments", "smoke"], cwd=work, check=True)
     for args in (["config", "core.no_scm", "true"], ["config", "core.analytics", "false"]):
         assert _dvc(work, *args).returncode == 0
     run = _dvc(work, "repro")
@@ -52,11 +53,16 @@ def smoke(tmp_path_factory):
 
 
 def test_every_figure_is_produced(smoke):
-    stages = yaml.safe_load((smoke / "dvc.yaml").read_text())["stages"]
-    for name, stage in stages.items():
+    for name in ("fig4", "fig5", "fig6", "fig7", "explore_map", "baselines_fig5"):
+        for ext in (".pdf", ".png"):
+            assert (smoke / "figures" / f"{name}{ext}").stat().st_size > 0
+    claims = (smoke / "figures" / "claims.md").read_text()
+    assert "| claim" in claims and "verdict" in claims
+    # every output of every (expanded) stage exists
+    lock = yaml.safe_load((smoke / "dvc.lock").read_text())["stages"]
+    for name, stage in lock.items():
         for out in stage.get("outs", []):
-            path = next(iter(out)) if isinstance(out, dict) else out
-            assert (smoke / path).exists(), f"{name}: {path} missing"
+            assert (smoke / out["path"]).exists(), f"{name}: {out['path']} missing"
 
 
 def test_second_run_is_a_no_op(smoke):

@@ -1,0 +1,535 @@
+r"""An upper bound on what any offloading policy could have completed in one finished episode.
+
+Reference line, not a method: for one episode (its tasks, and how many UAVs the assigner had
+inside each area at each slot) a linear program whose optimum is at least the number (or the
+bits) of tasks that *any* offloading policy completes on that episode. Solved with HiGHS
+(`scipy.optimize.linprog`). `episode_bounds(env)` adapts an env's ledger to the LP core
+`completion_lp`, which takes plain arrays.
+
+What is fixed independently of the offloading policy
+----------------------------------------------------
+- the tasks: arrival slot a_i, deadline D_i (s), size d_i (bit), cycles c d_i, area m_i
+  (the ledger's columns);
+- n_in[s, m], the UAVs inside area m when slot s's tasks are pulled (`inside_counts()`); the
+  dispatch capacity of (s, m) is k_pull * n_in[s, m];
+- the node speeds f_n (`env.world.node_hz`): the U UAV CPUs (each a node whether or not the
+  UAV is inside an area), the TBSs, the ABS. Nodes start idle at t = 0.
+(n_in depends on the assigner; the vcg assigner reads the nodes' backlog, so n_in may differ
+between offloaders: compare a policy with the bound of *its own* episode, as `episode_bounds`
+does. On the default scenario's evaluation episodes every vcg method had the same n_in.)
+
+Which tasks are dispatched when: two variants (`pull=`)
+--------------------------------------------------------
+- ``"fifo"`` (default): the env's pull rule (lain/env.py `_pull`) is a function of the tasks and
+  n_in alone: at slot s, area m hands out the first min(k_pull n_in[s, m], #valid) tasks of its
+  queue (arrived by s, not yet pulled, deadline > s tau) in arrival order, whatever the
+  offloader did. Replaying it (`fifo_dispatch_slots`) fixes each task's dispatch slot s_i (or
+  "never"); its release is r_i = s_i tau. `episode_bounds` checks the replay against the
+  ledger's dispatched set (succeeded + late) and refuses to go on if they differ.
+- ``"any"``: valid for any pull rule that respects the capacity: dispatch variables y_{i,s} in
+  [0, 1] for the slots s with a_i <= s < T, s tau < D_i and n_in[s, m_i] > 0, with
+  sum_{i in m} y_{i,s} <= k_pull n_in[s, m] and sum_s y_{i,s} <= 1; release r_i = the first
+  such slot. The fifo bound is <= the any bound (the replayed pull is one feasible y).
+
+The relaxation
+--------------
+Nodes are grouped: the nodes of one speed f_g without upload terms are pooled (n_g of them: the
+UAV CPUs; the TBSs; the ABS); p_{ig} = c d_i / f_g is task i's service time there; u_{ig} >= 0
+a lower bound on its upload time there (0 unless bandwidth=True, below). Time is cut at every
+release and deadline, 0 = t_0 < t_1 < ... (intervals I_k = [t_k, t_{k+1}), length L_k).
+Variables v_{igk} >= 0: the fraction of task i done on group g during I_k, defined for I_k
+inside [r_i, D_i] and only for groups with p_{ig} + u_{ig} <= D_i - r_i. Maximise sum v
+(tasks) or sum d_i v (bits) subject to
+
+  (task)      sum_{g,k} v_{igk} <= 1                      (<= sum_s y_{i,s} for pull="any")
+  (node)      sum_i (p_{ig} + u_{ig}) v_{igk} <= n_g L_k  for every group g and interval k
+  (bounds)    0 <= v_{igk} <= min(1, L_k / (p_{ig} + u_{ig}))
+  (dispatch)  pull="any" only, as above.
+
+Why every feasible schedule satisfies it (validity)
+---------------------------------------------------
+In the env a task dispatched at slot s to node n gets t_cp = s tau + W_n + busy_i, with
+busy_i = upload + c d_i / f_n >= p_{in} + u_{in}, and it succeeds iff t_cp <= D_i. Admission
+adds busy_i to W_n: node n is busy on [t_cp - busy_i, t_cp]; as W_n only decreases with time
+(by tau per slot, floored at 0), the busy intervals of the tasks admitted on one node are
+disjoint, and each starts no earlier than its dispatch time s tau >= r_i (fifo: = r_i; any: s
+is an allowed slot). A late task occupies nothing. Given any policy's run, set, for each
+succeeded task i on node n (group g), v_{igk} = |[t_cp - busy_i, t_cp] cap I_k| / busy_i, and 0
+for the other groups and for late or never dispatched tasks. Then
+  - sum_{g,k} v_{igk} = 1 for a succeeded task, 0 else, and v is 0 outside [r_i, D_i];
+  - (p + u) v_{igk} <= |busy interval cap I_k|, the busy intervals on one node are disjoint, so
+    the (node) row of g and k is <= sum_{n in g} L_k = n_g L_k;
+  - v_{igk} (p + u) <= L_k, v <= 1, and a task with p + u > D_i - r_i cannot succeed in g;
+  - (any) a succeeded task was dispatched once, at an allowed slot, within the capacity: y is
+    the indicator of its dispatch slot.
+So the policy's (count, bits) is the objective of a feasible point, and the LP optimum bounds
+it. Equivalently the (node) rows are the per-node window conditions "the work of the tasks
+released no earlier than a and due no later than b that run on n fits in (b - a) f_n cycles"
+for every window [a, b] between breakpoints (Hall's theorem on the bipartite task-interval
+flow; contiguous release-deadline windows make contiguous windows sufficient): the tightest
+member of that window family, without enumerating windows. Pooling the n_g identical nodes of a
+group loses nothing: a pooled point splits evenly over the group's nodes into a per-node point.
+Tasks completing after the last slot count (t_cp is known at dispatch): the breakpoints reach
+the last deadline.
+
+bandwidth=True (tighter under heavy load, several times slower)
+---------------------------------------------------------------
+- Upload terms to the TBSs and the ABS: u_{in} = d_i / (B se_max(m_i, n)), se_max the best
+  spectral efficiency from any point of area m_i's disc (`station_se_max`): the dispatching
+  UAV is inside the task's area, and the real upload d_i n_up / (B se) >= u_{in}. A node with
+  upload terms forms its own group. Uploads to other UAVs get no term (two UAVs can be ~1 m
+  apart).
+- Sharing (pull="fifo" only: needs the dispatch slot): the X tasks dispatched at slot s to
+  station n that succeed each get at most B / X (n_up >= X: late ones hold their share too), so
+  their busy time is >= sum_j (p_j + X u_j) = sum_j p_j + Y + (X - 1) sum_j u_j >=
+  sum_j p_j + Y + u_min X (X - 1), with Y = sum_j u_j. In the LP: X_c >= sum v, Y_c >= sum u v
+  over the tasks of (n, s); the (node) rows count the service p v plus upload occupancy
+  variables o_{ck} >= 0 in the intervals from s tau to the last deadline of those tasks, with
+  sum_k o_{ck} >= Y_c + u_min (2 q X_c - q (q + 1)) for q = 0, 1, ... (the chords of the convex
+  X (X - 1) between consecutive integers: below it at every integer X). Validity: split each
+  real busy interval's overlap with I_k in the ratio p : (busy - p); the first part is p v, the
+  second summed over the tasks of (n, s) is o_{ck}.
+
+Not modelled (each only loosens the bound): the UAV-to-UAV range (the LP lets any UAV's CPU
+serve any area), uploads to UAVs, non-preemption (a task runs on one node in one piece) and
+integrality. On the default scenario the CPUs are far from binding in the aggregate, so the
+bound equals the number of tasks the FIFO pull hands out: it measures what the assignment
+allows, and the gap is what the offloading decision loses.
+
+Size and time on a default episode (U = 6, M = 4, 100 slots, 5,685 tasks, seed 1000, 2 shared
+CPU cores): fifo 40,647 variables, 5,769 rows, 81k nonzeros, 0.7 s; any 54,173 / 12,079 / 122k,
+1.4 s; fifo + bandwidth 55,996 / 16,132 / 249k, ~6 s (`python -m lain.bench bound`).
+"""
+from __future__ import annotations
+
+import statistics
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+import scipy.sparse as sp
+from scipy.optimize import linprog
+
+__all__ = ["LPBound", "completion_lp", "fifo_dispatch_slots", "episode_bounds",
+           "evaluate_with_bound", "bench_bound", "naive_earliest_finish", "compare_greedy"]
+
+_EPS = 1e-9                       # seconds: slack for float round-off in the feasibility tests
+
+
+@dataclass(frozen=True)
+class LPBound:
+    """Optimum of the relaxation (see the module docstring)."""
+    tasks: float             # max sum of v: bound on the number of succeeded tasks
+    bits: float              # max sum of d v: bound on the succeeded bits
+    done: np.ndarray         # (n,) per-task fraction completed in the tasks-optimal point
+    n_vars: int
+    n_rows: int
+    nnz: int
+    seconds: float           # building + both solves
+
+
+def fifo_dispatch_slots(arrival_slot, deadline_s, area, capacity, slot_s: float) -> np.ndarray:
+    """Replay of the env's FIFO pull (lain/env.py `_pull`): the dispatch slot of every task, -1
+    if never pulled. Tasks of an area must be given in arrival order (ties in queue order).
+
+    capacity: (T, M) tasks area m hands out at slot s (k_pull x UAVs inside)."""
+    arrival_slot = np.asarray(arrival_slot, np.int64)
+    deadline_s = np.asarray(deadline_s, float)
+    area = np.asarray(area, np.int64)
+    cap = np.asarray(capacity, np.int64)
+    T, M = cap.shape
+    out = np.full(arrival_slot.size, -1, np.int64)
+    for m in range(M):
+        idx = np.flatnonzero(area == m)
+        if idx.size == 0:
+            continue
+        arr, dl = arrival_slot[idx], deadline_s[idx]
+        if (np.diff(arr) < 0).any():
+            raise ValueError("fifo_dispatch_slots: an area's tasks must be in arrival order")
+        hi_of = np.searchsorted(arr, np.arange(T), side="right")     # arrived by slot s
+        head = 0
+        for s in np.flatnonzero(cap[:, m] > 0):
+            hi = hi_of[s]
+            if hi <= head:
+                continue
+            valid = np.flatnonzero(dl[head:hi] > s * slot_s) + head
+            take = valid[:cap[s, m]]
+            if take.size:
+                out[idx[take]] = s
+                head = take[-1] + 1
+    return out
+
+
+class _Coo:
+    """Rows of a sparse A_ub built block by block."""
+
+    def __init__(self):
+        self.r, self.c, self.v, self.b, self.n_rows = [], [], [], [], 0
+
+    def rows(self, b) -> int:
+        first = self.n_rows
+        self.b.append(np.asarray(b, float))
+        self.n_rows += len(self.b[-1])
+        return first
+
+    def add(self, rows, cols, vals) -> None:
+        rows, cols = np.asarray(rows, np.int64), np.asarray(cols, np.int64)
+        self.r.append(rows)
+        self.c.append(cols)
+        self.v.append(np.broadcast_to(np.asarray(vals, float), rows.shape))
+
+    def matrix(self, n_cols: int):
+        return (sp.csr_matrix((np.concatenate(self.v), (np.concatenate(self.r),
+                                                        np.concatenate(self.c))),
+                              shape=(self.n_rows, n_cols)), np.concatenate(self.b))
+
+
+def _ranges(lo, hi):
+    """For ranges [lo_j, hi_j): (owner j of each element, element value)."""
+    lo, hi = np.asarray(lo, np.int64), np.asarray(hi, np.int64)
+    span = np.maximum(hi - lo, 0)
+    own = np.repeat(np.arange(lo.size), span)
+    return own, np.arange(own.size) - np.repeat(np.cumsum(span) - span, span) + lo[own]
+
+
+def completion_lp(release_s, deadline_s, cycles, node_hz, size_bits=None, *, upload_s=None,
+                  share_bandwidth: bool = False, area=None, capacity=None,
+                  slot_s: float | None = None) -> LPBound:
+    """The LP of the module docstring on plain arrays.
+
+    release_s: (n,) earliest start of each task (pull="fifo": its dispatch time; with
+      `capacity`: its arrival time). deadline_s, cycles (c d), size_bits: (n,). node_hz: (N,)
+      the speed of every node (identical speeds without upload terms are pooled).
+    upload_s: (n, N) optional lower bound on each task's full-bandwidth upload time to each
+      node (0 where none is known). share_bandwidth: tasks with the same release (= dispatch
+      slot) sent to one node with upload terms share its bandwidth (needs release = dispatch).
+    With `capacity` ((T, M), tasks per slot and area), `area` ((n,)) and `slot_s`, dispatch is
+      a variable (pull="any").
+    """
+    r = np.asarray(release_s, float)
+    dl = np.asarray(deadline_s, float)
+    cyc = np.asarray(cycles, float)
+    n = r.size
+    bits = np.ones(n) if size_bits is None else np.asarray(size_bits, float)
+    node_hz = np.asarray(node_hz, float)
+    up = np.zeros((n, node_hz.size)) if upload_s is None else np.asarray(upload_s, float)
+    if share_bandwidth and capacity is not None:
+        raise ValueError("completion_lp: share_bandwidth needs fixed dispatch slots (no capacity)")
+    t_start = time.perf_counter()
+    # Groups: identical nodes without upload terms pooled; a node with upload terms alone.
+    has_up = (up > 0).any(axis=0)
+    pool_hz, pool_n = np.unique(node_hz[~has_up], return_counts=True)
+    single = np.flatnonzero(has_up)
+    g_hz = np.concatenate([pool_hz, node_hz[single]])
+    g_cnt = np.concatenate([pool_n, np.ones(single.size)])
+    G = g_hz.size
+    u = np.concatenate([np.zeros((n, pool_hz.size)), up[:, single]], axis=1)      # (n, G)
+    p = cyc[:, None] / g_hz[None, :]
+    need = p + u                                    # a task's occupancy is >= service + upload
+    # Dispatch slots (pull="any"): allowed (task, slot) pairs; release = first allowed slot.
+    if capacity is not None:
+        cap = np.asarray(capacity, float)
+        T = cap.shape[0]
+        ar = np.asarray(area, np.int64)
+        s0 = np.ceil(r / slot_s - 1e-9).astype(np.int64)
+        s_hi = np.minimum(np.ceil(dl / slot_s - 1e-9).astype(np.int64), T)   # s tau < D
+        y_i, y_s = _ranges(s0, s_hi)
+        keep = cap[y_s, ar[y_i]] > 0
+        y_i, y_s = y_i[keep], y_s[keep]
+        first = np.full(n, np.inf)
+        np.minimum.at(first, y_i, y_s * slot_s)
+        r = np.maximum(r, first)                      # inf: never dispatchable
+    ok_task = np.isfinite(r) & (dl > r)
+    r0 = np.where(ok_task, r, 0.0)
+    # Breakpoints and the intervals inside each task's [r, D].
+    bp = np.unique(np.concatenate([[0.0], r[ok_task], dl[ok_task]]))
+    L = np.diff(bp)
+    K = L.size
+    k_lo = np.searchsorted(bp, r0)
+    k_hi = np.searchsorted(bp, np.where(ok_task, dl, 0.0))
+    fits = ok_task[:, None] & (need <= (dl - r0)[:, None] + _EPS)   # the task alone fits
+    pi, pg = np.nonzero(fits)
+    pair, vk = _ranges(k_lo[pi], k_hi[pi])
+    vi, vg = pi[pair], pg[pair]
+    nv = vi.size
+    A = _Coo()
+    cols = nv
+    # (task) rows
+    t_row = A.rows(np.zeros(n) if capacity is not None else np.ones(n))
+    A.add(t_row + vi, np.arange(nv), 1.0)
+    # (node) rows
+    n_row = A.rows((g_cnt[:, None] * L[None, :]).ravel())
+    A.add(n_row + vg * K + vk, np.arange(nv), p[vi, vg] if share_bandwidth else need[vi, vg])
+    ub = [np.minimum(1.0, L[vk] / need[vi, vg])]
+    if capacity is not None:
+        ny, M = y_i.size, cap.shape[1]
+        cy = cols + np.arange(ny)
+        A.add(t_row + y_i, cy, -1.0)
+        A.add(A.rows(np.ones(n)) + y_i, cy, 1.0)
+        A.add(A.rows(cap.ravel()) + y_s * M + ar[y_i], cy, 1.0)
+        ub.append(np.ones(ny))
+        cols += ny
+    if share_bandwidth and (u[pi, pg] > 0).any():
+        cols = _sharing_rows(A, cols, ub, pi, pg, pair, vi, vg, vk, r0, dl, p, u, bp, L, K,
+                             n_row)
+    Am, b = A.matrix(cols)
+    ub = np.concatenate(ub)
+    bounds = np.column_stack([np.zeros(cols), ub])
+    eligible = np.zeros(n, bool)
+    eligible[pi] = True                    # a task that fits alone in some group
+    out, done = {}, np.zeros(n)
+    for what, w in (("tasks", np.ones(nv)), ("bits", bits[vi] / 1e6)):   # bits in Mbit
+        if nv == 0:
+            out[what] = 0.0
+            continue
+        if what == "bits" and np.all(done[eligible] >= 1 - 1e-9):
+            # The tasks optimum completes every eligible task: that point is feasible for the
+            # bits LP and reaches its trivial maximum (all eligible bits): no second solve.
+            out[what] = float(bits[eligible].sum())
+            continue
+        res = linprog(-np.concatenate([w, np.zeros(cols - nv)]), A_ub=Am, b_ub=b,
+                      bounds=bounds, method="highs")
+        if res.status != 0:
+            raise RuntimeError(f"completion_lp: HiGHS did not solve the {what} LP: {res.message}")
+        out[what] = -res.fun * (1e6 if what == "bits" else 1.0)
+        if what == "tasks":
+            done = np.bincount(vi, weights=res.x[:nv], minlength=n)
+    return LPBound(tasks=float(out["tasks"]), bits=float(out["bits"]), done=done,
+                   n_vars=int(Am.shape[1]), n_rows=int(Am.shape[0]), nnz=int(Am.nnz),
+                   seconds=time.perf_counter() - t_start)
+
+
+def _sharing_rows(A, cols, ub, pi, pg, pair, vi, vg, vk, r0, dl, p, u, bp, L, K, n_row) -> int:
+    """Bandwidth sharing (module docstring, "Bandwidth"): per (node with upload terms, dispatch
+    slot) c, X_c >= sum v (tasks that succeed there), Y_c >= sum u v (their full-band uploads),
+    upload occupancy o_{ck} >= 0 in the intervals from the slot to the last deadline, counted in
+    the node rows, and sum_k o_ck >= Y_c + u_min (2 q X_c - q (q + 1)) for q = 0, 1, ...
+    (chords of X (X - 1) at integers)."""
+    sel = u[pi, pg] > 0                                        # pairs on upload nodes
+    key = np.stack([pg[sel], r0[pi[sel]]], axis=1)
+    combos, inv = np.unique(key, axis=0, return_inverse=True)
+    inv = inv.ravel()
+    C = combos.shape[0]
+    c_g, c_s = combos[:, 0].astype(np.int64), combos[:, 1]
+    pi_s, pg_s = pi[sel], pg[sel]
+    size = np.bincount(inv, minlength=C)
+    u_min = np.full(C, np.inf)
+    np.minimum.at(u_min, inv, u[pi_s, pg_s])
+    p_min = np.full(C, np.inf)
+    np.minimum.at(p_min, inv, p[pi_s, pg_s])
+    d_max = np.full(C, -np.inf)
+    np.maximum.at(d_max, inv, dl[pi_s])
+    # X tasks occupy >= X p_min + X^2 u_min <= d_max - s: chords beyond that X are not needed.
+    span = d_max - c_s
+    x_max = np.floor((-p_min + np.sqrt(p_min ** 2 + 4 * u_min * span)) / (2 * u_min)) + 1
+    n_q = np.minimum(size, x_max).astype(np.int64)
+    cX, cY = cols + np.arange(C), cols + C + np.arange(C)
+    cols += 2 * C
+    ub += [size.astype(float), np.full(C, np.inf)]
+    # v columns of the selected pairs -> their combo
+    combo_of_pair = np.full(pi.size, -1)
+    combo_of_pair[np.flatnonzero(sel)] = inv
+    vc = combo_of_pair[pair]
+    vs = np.flatnonzero(vc >= 0)
+    rx = A.rows(np.zeros(C))
+    A.add(rx + vc[vs], vs, 1.0)
+    A.add(rx + np.arange(C), cX, -1.0)
+    ry = A.rows(np.zeros(C))
+    A.add(ry + vc[vs], vs, u[vi[vs], vg[vs]])
+    A.add(ry + np.arange(C), cY, -1.0)
+    # o variables: intervals [s, d_max)
+    oc, ok = _ranges(np.searchsorted(bp, c_s), np.searchsorted(bp, d_max))
+    co = cols + np.arange(oc.size)
+    cols += oc.size
+    ub.append(L[ok])
+    A.add(n_row + c_g[oc] * K + ok, co, 1.0)
+    # chords q = 0 .. n_q - 1
+    qc, q = _ranges(np.zeros(C), n_q)
+    rq = A.rows(u_min[qc] * q * (q + 1))
+    A.add(rq + np.arange(qc.size), cY[qc], 1.0)
+    A.add(rq + np.arange(qc.size), cX[qc], 2 * q * u_min[qc])
+    # -1 for every o of the chord's combo
+    o_start = np.searchsorted(oc, np.arange(C))
+    n_o = np.bincount(oc, minlength=C)
+    ch, oo = _ranges(o_start[qc], o_start[qc] + n_o[qc])
+    A.add(rq + ch, co[oo], -1.0)
+    return cols
+
+
+# --- adapting an env's finished episodes -------------------------------------------------------
+_DISPATCHED = ("succeeded", "late")
+
+
+def station_se_max(scenario, world) -> np.ndarray:
+    """(M, B + 1): an upper bound on log2(1 + SNR) from any point of area m (at the UAV
+    altitude) to each TBS and the ABS. A task of area m is dispatched by a UAV inside m's disc
+    (the env pulls only for UAVs inside), and both channel models lose gain with the horizontal
+    distance (TBS: G0 d^-2; ABS: free-space loss grows with d and the LoS probability falls with
+    the elevation angle, the NLoS excess being the larger, zeta_NL >= zeta_L), so the disc's
+    point nearest to the station has the best channel. Where zeta_NL < zeta_L this argument
+    fails and the ABS gets +inf (no upload term)."""
+    from lain.channel import abs_path_loss_db, db_to_linear, ground_gain, spectral_efficiency
+    ch, B = scenario.channel, scenario.n_tbs
+    st = world.station_xyz
+    hor = np.linalg.norm(world.area_xy[:, None] - st[None, :, :2], axis=-1)
+    hor = np.maximum(hor - world.area_r[:, None], 0.0)
+    dz = st[None, :, 2] - scenario.uav_altitude_m
+    gain = np.empty(hor.shape)
+    gain[:, :B] = ground_gain(np.hypot(hor[:, :B], dz[:, :B]), ch.g0_db)
+    gain[:, B] = db_to_linear(-abs_path_loss_db(hor[:, B], dz[:, B], ch.carrier_hz, ch.los_a,
+                                                ch.los_b, ch.zeta_los_db, ch.zeta_nlos_db))
+    se = spectral_efficiency(ch.tx_power_w, gain, world.noise_w)
+    if ch.zeta_nlos_db < ch.zeta_los_db:
+        se[:, B] = np.inf
+    return se
+
+
+def _episode_lp(g: pd.DataFrame, ins: pd.DataFrame, env, pull: str,
+                bandwidth: bool = False) -> LPBound:
+    sc = env.scenario
+    tau, T, M, U = sc.slot_s, sc.slots, env.n_areas, env.n_agents
+    g = g.sort_values(["area", "task_id"], kind="stable")
+    cap = np.zeros((T, M), np.int64)
+    cap[ins.slot.to_numpy(), ins.area.to_numpy()] = env.k_pull * ins.n_inside.to_numpy()
+    arrival_slot = np.rint(g.arrival_s.to_numpy() / tau).astype(np.int64)
+    dl = g.deadline_s.to_numpy()
+    area = g.area.to_numpy()
+    size = g.size_bits.to_numpy()
+    cycles = size * g.cycles_per_bit.to_numpy()
+    upload = None
+    if bandwidth:                 # full-band upload lower bounds to the TBSs and the ABS
+        upload = np.zeros((size.size, env.n_nodes))
+        se = station_se_max(sc, env.world)[area]                          # (n, B + 1)
+        upload[:, U:] = size[:, None] / (sc.channel.bandwidth_hz * se)
+    if pull == "fifo":
+        s = fifo_dispatch_slots(arrival_slot, dl, area, cap, tau)
+        dispatched = g.status.isin(_DISPATCHED).to_numpy()
+        if not np.array_equal(s >= 0, dispatched):
+            raise RuntimeError("episode_bounds: the FIFO pull replay does not match the ledger's"
+                               " dispatched tasks (did the env's pull rule change?); use "
+                               "pull='any'")
+        keep = s >= 0
+        return completion_lp(s[keep] * tau, dl[keep], cycles[keep], env.world.node_hz,
+                             size[keep], upload_s=None if upload is None else upload[keep],
+                             share_bandwidth=bandwidth)
+    if pull == "any":
+        return completion_lp(arrival_slot * tau, dl, cycles, env.world.node_hz, size,
+                             upload_s=upload, area=area, capacity=cap, slot_s=tau)
+    raise ValueError(f"pull: unknown {pull!r}; allowed: fifo, any")
+
+
+def episode_bounds(env, pull: str = "fifo", bandwidth: bool = False) -> pd.DataFrame:
+    """One row per finished episode of `env` (built with ledger=True): the bound beside what
+    the env's policy achieved, and the optimality gap (bound - achieved) / bound.
+
+    pull: "fifo" (the env's pull rule replayed) or "any" (any pull within the dispatch
+    capacity). bandwidth=True adds the upload terms to the TBSs and the ABS (and, with fifo,
+    the bandwidth sharing): tighter under heavy load, several times slower."""
+    led, ins, met = env.ledger(), env.inside_counts(), env.metrics()
+    if led.empty:
+        return pd.DataFrame()
+    ins_by = dict(iter(ins.groupby(["env", "episode"])))
+    rows = []
+    for key, g in led.groupby(["env", "episode"]):
+        b = _episode_lp(g, ins_by[key], env, pull, bandwidth)
+        ok = g.status == "succeeded"
+        rows.append({"env": key[0], "episode": key[1], "n_tasks": len(g),
+                     "bound_tasks": b.tasks, "bound_bits": b.bits,
+                     "bound_completion_ratio": b.tasks / max(len(g), 1),
+                     "n_succeeded_ledger": int(ok.sum()),
+                     "bits_succeeded_ledger": float(g.size_bits[ok].sum()),
+                     "lp_vars": b.n_vars, "lp_rows": b.n_rows, "lp_nnz": b.nnz,
+                     "lp_seconds": b.seconds})
+    out = pd.DataFrame(rows)
+    out = out.merge(met[["env", "episode", "n_succeeded", "bits_succeeded", "completion_ratio"]],
+                    on=["env", "episode"], how="left")
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out["gap"] = (out.bound_tasks - out.n_succeeded) / out.bound_tasks
+        out["gap_bits"] = (out.bound_bits - out.bits_succeeded) / out.bound_bits
+    out["pull"], out["bandwidth"] = pull, bandwidth
+    return out
+
+
+def evaluate_with_bound(method: str, params, episodes: int = 8, seed: int = 0,
+                        pull: str = "fifo", bandwidth: bool = False, **kwargs) -> pd.DataFrame:
+    """`lain.evaluate.evaluate(..., ledger=True)` with the bound of each episode merged in
+    (bound_tasks, bound_bits, bound_completion_ratio, gap, gap_bits)."""
+    from lain.evaluate import evaluate
+    df = evaluate(method, params, episodes, seed, ledger=True, **kwargs)
+    env = df.attrs["env"]
+    b = episode_bounds(env, pull, bandwidth)
+    cols = ["env", "episode", "bound_tasks", "bound_bits", "bound_completion_ratio", "gap",
+            "gap_bits", "lp_vars", "lp_rows", "lp_seconds"]
+    out = df.merge(b[cols], on=["env", "episode"], how="left")
+    out.attrs["env"] = env
+    return out
+
+
+def bench_bound(repeats: int = 3) -> dict:
+    """Time to build and solve the bound (both LPs) for one default-scenario episode (seed
+    1000, vcg + LB-RBO's offloader), median of `repeats`: pull="fifo" (the default), pull="any",
+    and fifo with the bandwidth terms (one run)."""
+    from lain.bench import _machine
+    from lain.config import load_params
+    from lain.evaluate import evaluate
+    params = load_params()
+    env = evaluate("vcg+lb-rbo", params, episodes=1, seed=params.evaluation.seed,
+                   ledger=True).attrs["env"]
+    led, ins = env.ledger(), env.inside_counts()
+    rows = []
+    for pull, bw, rep in (("fifo", False, repeats), ("any", False, repeats), ("fifo", True, 1)):
+        times, b = [], None
+        for _ in range(rep):
+            t = time.perf_counter()
+            b = _episode_lp(led, ins, env, pull, bw)
+            times.append(time.perf_counter() - t)
+        rows.append({"pull": pull, "bandwidth": bw, "tasks": len(led), "lp_vars": b.n_vars,
+                     "lp_rows": b.n_rows, "lp_nnz": b.nnz, "bound_tasks": b.tasks,
+                     "seconds": statistics.median(times)})
+    return {"bench": "bound", "machine": _machine(), "rows": rows,
+            "achieved_lb_rbo": int((led.status == "succeeded").sum())}
+
+
+# --- the README's greedy comparison --------------------------------------------------------------
+def naive_earliest_finish(env, step) -> np.ndarray:
+    """Each task to the allowed destination with the earliest finish given only the slot-start
+    backlog: t0 + W_n + d / (B se) + c d / f_n, as if it were the only upload (nothing counted:
+    every UAV herds to the same best node). For the comparison with coord-greedy only."""
+    v = env.slot_view()
+    sc = env.scenario
+    E, U, K, D = env.n_envs, env.n_agents, env.k_pull, env.n_dest
+    node = np.broadcast_to(v.dest_node, (E, U, D))
+    own = np.arange(U)[None, :, None] == node
+    work = np.take_along_axis(np.broadcast_to(v.work_s[:, None, :], (E, U, env.n_nodes)), node, 2)
+    se = np.take_along_axis(v.se, node, axis=2)
+    bits = v.bits[..., None]                                                 # (E, U, K, 1)
+    upload = np.where(own[:, :, None], 0.0, bits / (sc.channel.bandwidth_hz * se[:, :, None]))
+    finish = work[:, :, None] + upload + bits * sc.task.cycles_per_bit / v.node_hz[node][:, :, None]
+    finish = np.where(v.avail[:, :, None], finish, np.inf)
+    return np.where(v.active, finish.argmin(axis=-1), 0).astype(np.int64)
+
+
+def compare_greedy(params=None, episodes: int = 8, seed: int = 1000, pull: str = "fifo",
+                   methods=("coord-greedy", "naive-earliest-finish", "vcg+lb-rbo", "lb-rbo",
+                            "all-local", "random")) -> pd.DataFrame:
+    """Mean completion of coord-greedy, naive earliest-finish (vcg assigner) and other methods
+    of lain.baselines on the same episodes, each beside the mean bound of its own episodes."""
+    from lain.baselines import make_method
+    from lain.config import load_params
+    from lain.env import BatchedEnv
+    from lain.evaluate import run
+    params = params or load_params()
+    rows = []
+    for name in methods:
+        assigner, off = (("vcg", naive_earliest_finish) if name == "naive-earliest-finish"
+                         else make_method(name, params, seed))
+        env = BatchedEnv(params.scenario, n_envs=episodes, seed=seed, assigner=assigner,
+                         ledger=True)
+        run(env, off)
+        b = episode_bounds(env, pull)
+        rows.append({"method": name, "completion_ratio": b.completion_ratio.mean(),
+                     "completion_sd": b.completion_ratio.std(),
+                     "bound_completion_ratio": b.bound_completion_ratio.mean(),
+                     "gap": b.gap.mean(), "episodes": episodes, "seed": seed})
+    return pd.DataFrame(rows)

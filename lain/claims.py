@@ -1,0 +1,180 @@
+"""The paper's claims (SPEC 11), each checked against our results: paper / ours / verdict.
+
+Generated from the results files and training curves, never typed by hand. A numeric claim
+whose scale depends on this reproduction's calibrated free parameters (load, reward weights)
+is reported but judged "not comparable"; relative claims (orderings, gains) are judged.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from lain.plots import mean_ci
+
+BASELINES = ("gm-sp", "mu-so", "lb-rbo", "happo")
+
+
+@dataclass
+class Claim:
+    claim: str
+    paper: str
+    ours: str
+    verdict: str
+    reason: str
+
+
+def _fmt(mu: float, hw: float, pct: bool = False) -> str:
+    if not np.isfinite(mu):
+        return "n/a"
+    if pct:
+        return f"{100 * mu:.1f}% ± {100 * hw:.1f}"
+    return f"{mu:,.3g} ± {hw:,.2g}"
+
+
+def _at(df: pd.DataFrame, method: str, x: float, metric: str) -> tuple[float, float]:
+    d = df[(df.method == method) & np.isclose(df.x, x)]
+    return mean_ci(d[metric].to_numpy()) if len(d) else (float("nan"), float("nan"))
+
+
+def _gain(df: pd.DataFrame, x: float, metric: str, against: tuple[str, ...]) -> tuple[float, str]:
+    """Relative gain of D-HAPPO over the best of `against` at x (mean values)."""
+    ours = _at(df, "dhappo", x, metric)[0]
+    others = {m: _at(df, m, x, metric)[0] for m in against}
+    others = {m: v for m, v in others.items() if np.isfinite(v)}
+    if not np.isfinite(ours) or not others:
+        return float("nan"), "n/a"
+    best = max(others, key=others.get)
+    return ours / others[best] - 1.0, best
+
+
+def _missing(claim: str, paper: str) -> Claim:
+    return Claim(claim, paper, "n/a", "not comparable", "no result for this setting/method")
+
+
+def sweep_claims(results: dict[str, pd.DataFrame]) -> list[Claim]:
+    out = []
+    f5, f6, f7 = (results.get(k) for k in ("fig5", "fig6", "fig7"))
+    if f5 is not None and (f5.method == "dhappo").any():
+        mu, hw = _at(f5, "dhappo", 10, "energy_efficiency_bit_per_j")
+        out.append(Claim("Energy efficiency at 10 UAVs", "> 22,000 bit/J", _fmt(mu, hw),
+                         "not comparable",
+                         "bit/J scales with the calibrated load (tasks per slot) and hover power;"
+                         f" ours is {'above' if mu > 22000 else 'below'} 22,000"))
+        g, best = _gain(f5, 10, "energy_efficiency_bit_per_j", BASELINES)
+        out.append(Claim("Energy-efficiency gain over the second best at 10 UAVs", "~ +10%",
+                         f"{100 * g:+.1f}% vs {best}",
+                         "confirmed" if g >= 0.05 else "not confirmed",
+                         "confirmed if D-HAPPO leads by at least half the claimed margin"))
+        mu, hw = _at(f5, "dhappo", 10, "completion_ratio")
+        hmu, hhw = _at(f5, "happo", 10, "completion_ratio")
+        ok = mu > 0.9 and abs(hmu - 0.85) <= 0.05
+        out.append(Claim("Completion at 10 UAVs (HAPPO ~85%)", "> 90% (HAPPO ~85%)",
+                         f"{_fmt(mu, hw, True)} (HAPPO {_fmt(hmu, hhw, True)})",
+                         "confirmed" if ok else "not confirmed", "D-HAPPO > 90% and HAPPO 80-90%"))
+        l2, _ = _at(f5, "dhappo", 2, "avg_latency_s")
+        l10, _ = _at(f5, "dhappo", 10, "avg_latency_s")
+        ok = np.isfinite(l2) and np.isfinite(l10) and l10 < l2 and abs(l2 / 2.3 - 1) <= 0.25 \
+            and abs(l10 / 1.5 - 1) <= 0.25
+        out.append(Claim("Latency from 2 to 10 UAVs", "~2.3 s -> ~1.5 s",
+                         f"{l2:.2f} s -> {l10:.2f} s", "confirmed" if ok else "not confirmed",
+                         "falling, each end within 25% of the paper's"))
+    else:
+        out += [_missing("Fig. 5 claims (10 UAVs)", "eta > 22,000 bit/J, completion > 90%")]
+    if f6 is not None and (f6.method == "dhappo").any():
+        mu, hw = _at(f6, "dhappo", 1.1, "completion_ratio")
+        g, best = _gain(f6, 1.1, "completion_ratio", BASELINES)
+        ok = mu > 0.75 and g >= 0.08
+        out.append(Claim("Completion at 1.1 Mbit", "> 75%, > 8% over the best baseline",
+                         f"{_fmt(mu, hw, True)}, {100 * g:+.1f}% vs {best}",
+                         "confirmed" if ok else "not confirmed", "both parts must hold"))
+    else:
+        out.append(_missing("Completion at 1.1 Mbit", "> 75%, > 8% over the best baseline"))
+    if f7 is not None and (f7.method == "dhappo").any():
+        top = float(f7.x.max())
+        mu, hw = _at(f7, "dhappo", top, "completion_ratio")
+        g, _ = _gain(f7, top, "completion_ratio", ("happo",))
+        ok = mu > 0.9 and g >= 0.06
+        out.append(Claim(f"Completion at {top / 1e6:g} MHz", "> 90%, +6% over HAPPO",
+                         f"{_fmt(mu, hw, True)}, {100 * g:+.1f}% vs HAPPO",
+                         "confirmed" if ok else "not confirmed", "both parts must hold"))
+        lat = [_at(f7, "dhappo", x, "avg_latency_s")[0] for x in sorted(f7.x.unique())]
+        ok = all(np.isfinite(lat)) and max(lat) < 2.0
+        out.append(Claim("Latency at every bandwidth", "< 2 s", f"max {max(lat):.2f} s",
+                         "confirmed" if ok else "not confirmed", "every bandwidth of the sweep"))
+    else:
+        out.append(_missing("Fig. 7 claims", "> 90% at 18 MHz, latency < 2 s"))
+    return out
+
+
+def _final(curve: pd.DataFrame) -> float:
+    """Mean reward over the last fifth of a curve."""
+    n = max(1, len(curve) // 5)
+    return float(curve.episode_reward.iloc[-n:].mean())
+
+
+def _steps_to(curve: pd.DataFrame, frac: float = 0.9) -> float:
+    """Environment steps at which the curve first reaches `frac` of its final level
+    (measured from its first value, so negative rewards work too)."""
+    r = curve.episode_reward.to_numpy()
+    start, end = r[0], _final(curve)
+    target = start + frac * (end - start)
+    hit = np.nonzero((r >= target) if end >= start else (r <= target))[0]
+    return float(curve.env_steps.iloc[hit[0]]) if hit.size else float("nan")
+
+
+def curve_claims(curves: dict[str, list[pd.DataFrame]], panels: dict[str, list[str]]) -> list[Claim]:
+    """curves: group name -> curves over seeds ("happo", "dhappo", and Fig. 4 variant names);
+    panels: Fig. 4 panel -> the variant names in it (with "dhappo" as its default member)."""
+    out = []
+    if curves.get("dhappo") and curves.get("happo"):
+        d = [_final(c) for c in curves["dhappo"]]
+        h = [_final(c) for c in curves["happo"]]
+        ds = [_steps_to(c) for c in curves["dhappo"]]
+        hs = [_steps_to(c) for c in curves["happo"]]
+        (dm, dh), (hm, hh) = mean_ci(np.array(d)), mean_ci(np.array(h))
+        (dsm, _), (hsm, _) = mean_ci(np.array(ds)), mean_ci(np.array(hs))
+        ok = dm >= hm and dsm <= hsm
+        out.append(Claim("Better convergence than HAPPO (default setting)",
+                         "D-HAPPO higher and faster",
+                         f"final {dm:.1f} ± {dh:.1f} vs {hm:.1f} ± {hh:.1f}; 90% at "
+                         f"{dsm:,.0f} vs {hsm:,.0f} steps",
+                         "confirmed" if ok else "not confirmed",
+                         f"final = mean of the last fifth; over {len(d)} and {len(h)} seeds"))
+    else:
+        out.append(_missing("Better convergence than HAPPO", "D-HAPPO higher and faster"))
+
+    def best_of(panel: str, key) -> tuple[str, dict]:
+        vals = {v: np.mean([key(c) for c in curves[v]]) for v in panels.get(panel, [])
+                if curves.get(v)}
+        vals = {k: v for k, v in vals.items() if np.isfinite(v)}
+        return (max(vals, key=vals.get) if vals else "n/a"), vals
+
+    act, vals = best_of("activation", _final)
+    tanh_relu = [vals.get(k, np.nan) for k in ("dhappo", "act_relu")]
+    out.append(Claim("Fig. 4a: tanh and ReLU rewards", "near 50, best",
+                     f"tanh {tanh_relu[0]:.1f}, relu {tanh_relu[1]:.1f}; best {act}",
+                     "not comparable", "the reward's scale depends on alpha, gamma and the load;"
+                     f" ordering: {'tanh/relu best' if act in ('dhappo', 'act_relu') else 'another is best'}"))
+    for panel, claim, paper, want in (
+            ("actor_lr", "Fig. 4b: best actor learning rate", "5e-4", ("dhappo",)),
+            ("hidden", "Fig. 4c: best hidden size", "128 / 256", ("dhappo", "hid_256"))):
+        best, vals = best_of(panel, _final)
+        out.append(Claim(claim, paper, f"{best} (final rewards: "
+                         + ", ".join(f"{k} {v:.1f}" for k, v in vals.items()) + ")",
+                         "confirmed" if best in want else ("not comparable" if best == "n/a"
+                                                           else "not confirmed"),
+                         "'dhappo' is the default (tanh, 5e-4, 128, latent 32)"))
+    fastest, vals = best_of("latent_dim", lambda c: -_steps_to(c))
+    out.append(Claim("Fig. 4d: fastest latent dimensions", "32 / 64",
+                     f"{fastest} (steps to 90%: "
+                     + ", ".join(f"{k} {-v:,.0f}" for k, v in vals.items()) + ")",
+                     "confirmed" if fastest in ("dhappo", "lat_64") else
+                     ("not comparable" if fastest == "n/a" else "not confirmed"),
+                     "'dhappo' is latent 32"))
+    return out
+
+
+def claims_table(claims: list[Claim]) -> pd.DataFrame:
+    return pd.DataFrame([c.__dict__ for c in claims])

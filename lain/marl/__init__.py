@@ -1,0 +1,12 @@
+"""HAPPO and D-HAPPO learners (SPEC 10): train(), checkpoints, and trained policies as offloaders.
+
+Layout (HARL's separation): buffer.py (rollouts, GAE), actors.py (MLP and diffusion actors, one
+interface), critic.py (V, value normalisation), happo.py (the sequential update), train.py (the
+loop, curves, checkpoints), checkpoint.py (atomic, checked files), policy.py (checkpoint ->
+offloader), bench.py (throughput).
+"""
+from lain.marl.checkpoint import CheckpointError
+from lain.marl.policy import LearnedOffloader, load_policy
+from lain.marl.train import METHODS, TrainResult, train
+
+__all__ = ["train", "load_policy", "LearnedOffloader", "TrainResult", "CheckpointError", "METHODS"]

@@ -1,0 +1,267 @@
+"""Actors: one interface, two bodies (SPEC 10).
+
+An actor maps a batch of observations (B, obs_dim) and a batch of stored noise (B, noise_dim) to
+logits laid out (B, n_dest, k_pull): one categorical over destinations per pulled-task slot. The
+destination axis is the middle one on purpose: torch's CPU reductions over a short innermost axis
+(9 destinations) are an order of magnitude slower than over a middle one.
+
+- ``MLPActor``: HARL's stochastic MLP policy (input LayerNorm, [Linear, act, LayerNorm] x 2,
+  orthogonal init, output gain 0.01). noise_dim = 0.
+- ``DiffusionActor``: encoder phi(o); latent z_K ~ N(0, I) (the stored noise); K deterministic
+  DDIM steps (VP schedule) of a denoiser D_theta(z_t, phi(o), t) that predicts the clean latent
+  (Eq. 41) with a sinusoidal time embedding; decoder psi(z_0) -> logits. Given its noise the chain
+  is deterministic, so the old and the new policy are compared on the same latent sample, and
+  gradients flow through all K steps.
+
+The masked distribution helpers below are shared by both actors, the update and the evaluator.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor, nn
+
+__all__ = ["ActorOut", "MLPActor", "DiffusionActor", "make_actor", "masked_probs",
+           "slot_log_prob_and_entropy", "log_prob_and_entropy", "sample_actions", "act_all",
+           "vp_alpha_bar"]
+
+ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU, "sigmoid": nn.Sigmoid, "selu": nn.SELU,
+               "leaky_relu": nn.LeakyReLU}
+
+
+@dataclass
+class ActorOut:
+    logits: Tensor                  # (B, n_dest, k_pull), unmasked
+    features: Tensor | None = None  # diffusion: the phi(o) term of D_theta's first layer
+    time_h: Tensor | None = None    # diffusion: its time terms, (K, hidden)
+    latent: Tensor | None = None    # diffusion: the denoised z_0 (B, latent_dim)
+
+
+def _linear(n_in: int, n_out: int, gain: float) -> nn.Linear:
+    layer = nn.Linear(n_in, n_out)
+    nn.init.orthogonal_(layer.weight, gain=gain)
+    nn.init.zeros_(layer.bias)
+    return layer
+
+
+def _mlp(n_in: int, hidden: int, activation: str, layer_norm: bool = True) -> nn.Sequential:
+    """HARL's MLPBase: LayerNorm(input), then [Linear, act, LayerNorm] twice."""
+    gain = nn.init.calculate_gain(activation)
+    act = ACTIVATIONS[activation]
+    layers: list[nn.Module] = [nn.LayerNorm(n_in)] if layer_norm else []
+    for i in range(2):
+        layers += [_linear(n_in if i == 0 else hidden, hidden, gain), act(), nn.LayerNorm(hidden)]
+    return nn.Sequential(*layers)
+
+
+class MLPActor(nn.Module):
+    noise_dim = 0
+
+    def __init__(self, obs_dim: int, k_pull: int, n_dest: int, hidden: int, activation: str):
+        super().__init__()
+        self.k_pull, self.n_dest = k_pull, n_dest
+        self.body = _mlp(obs_dim, hidden, activation)
+        self.head = _linear(hidden, n_dest * k_pull, gain=0.01)   # HARL: near-uniform at start
+
+    def forward(self, obs: Tensor, noise: Tensor | None = None) -> ActorOut:
+        return ActorOut(self.head(self.body(obs)).view(-1, self.n_dest, self.k_pull))
+
+    def aux_loss(self, out: ActorOut, target: Tensor, weight: Tensor,
+                 generator: torch.Generator | None) -> Tensor:
+        return out.logits.new_zeros(())
+
+
+def vp_alpha_bar(steps: int, beta_min: float = 0.1, beta_max: float = 10.0) -> Tensor:
+    """abar_1..abar_K (float64) of the discrete variance-preserving schedule of diffusion
+    policies (Diffusion-QL, Wang et al. 2023): for K = 5, abar_K = 0.006, so z_K ~ N(0, I)."""
+    t = torch.arange(1, steps + 1, dtype=torch.float64)
+    alpha = torch.exp(-beta_min / steps - 0.5 * (beta_max - beta_min) * (2 * t - 1) / steps ** 2)
+    return torch.cumprod(alpha, 0)
+
+
+def sinusoidal(t: Tensor, dim: int) -> Tensor:
+    """Transformer-style sinusoidal embedding of the diffusion step t (DDPM's time input)."""
+    half = dim // 2
+    i = torch.arange(half, dtype=torch.float32)
+    freq = torch.exp(-math.log(10000.0) * i / max(half - 1, 1))
+    arg = t.float()[:, None] * freq[None, :]
+    return torch.cat([arg.sin(), arg.cos()], dim=-1)
+
+
+class DiffusionActor(nn.Module):
+    TIME_DIM = 16
+
+    def __init__(self, obs_dim: int, k_pull: int, n_dest: int, hidden: int, activation: str,
+                 latent_dim: int, steps: int):
+        super().__init__()
+        self.k_pull, self.n_dest, self.noise_dim, self.steps = k_pull, n_dest, latent_dim, steps
+        gain = nn.init.calculate_gain(activation)
+        act = ACTIVATIONS[activation]
+        self.act = act()
+        self.encoder = _mlp(obs_dim, hidden, activation)                       # phi
+        self.time_mlp = nn.Sequential(_linear(self.TIME_DIM, hidden, gain), act(),
+                                      _linear(hidden, hidden, gain))
+        # D_theta(z_t, phi, t): first layer split into its three inputs so that the phi and t
+        # terms are computed once per chain rather than once per step.
+        self.d_z = _linear(latent_dim, hidden, gain)
+        self.d_cond = nn.Linear(hidden, hidden, bias=False)
+        nn.init.orthogonal_(self.d_cond.weight, gain=gain)
+        self.d_hidden = _linear(hidden, hidden, gain)
+        self.d_out = _linear(hidden, latent_dim, gain=1.0)
+        self.decoder = nn.Sequential(_linear(latent_dim, hidden, gain), act(),         # psi
+                                     _linear(hidden, n_dest * k_pull, gain=0.01))
+        abar = vp_alpha_bar(steps)
+        self.register_buffer("abar", abar.float(), persistent=False)
+        self.register_buffer("t_emb", sinusoidal(torch.arange(1, steps + 1), self.TIME_DIM),
+                             persistent=False)
+        # DDIM step i -> i - 1 as z' = a_i z + b_i z0_hat (eps_hat eliminated), plain floats so
+        # the chain costs two tensor ops per step.
+        prev = torch.cat([torch.ones(1, dtype=torch.float64), abar[:-1]])
+        a_i = ((1 - prev) / (1 - abar)).sqrt()
+        self.ddim = [(float(x), float(y)) for x, y in zip(a_i, prev.sqrt() - a_i * abar.sqrt())]
+
+    def denoise(self, z: Tensor, cond_t: Tensor) -> Tensor:
+        """D_theta(z_t, phi(o), t): the predicted clean latent z_0 (Eq. 41). cond_t holds the
+        phi(o) and time-embedding terms of the first layer (B, hidden)."""
+        h = self.act(torch.addmm(cond_t, z, self.d_z.weight.t()))
+        return self.d_out(self.act(self.d_hidden(h)))
+
+    def forward(self, obs: Tensor, noise: Tensor) -> ActorOut:
+        feat = self.encoder(obs)
+        cond = self.d_cond(feat)
+        time_h = self.time_mlp(self.t_emb) + self.d_z.bias      # (K, hidden), shared by the batch
+        z = noise                                            # z_K ~ N(0, I), stored in the rollout
+        for i in reversed(range(self.steps)):
+            z0 = self.denoise(z, cond + time_h[i])
+            if i > 0:   # DDIM (eta = 0): back to t - 1 along the line through z_t and z_0
+                a, b = self.ddim[i]
+                z = (z * a).add_(z0, alpha=b)
+        logits = self.decoder(z0).view(-1, self.n_dest, self.k_pull)
+        return ActorOut(logits, features=cond, time_h=time_h, latent=z0)
+
+    def aux_loss(self, out: ActorOut, target: Tensor, weight: Tensor,
+                 generator: torch.Generator | None) -> Tensor:
+        """L_diff (Eq. 40) on a target that means something: the clean latent that the old
+        policy decoded into the logits the taken action was drawn from, weighted per sample by
+        its positive (normalised) advantage, so the prior is pulled towards latents of better
+        than average joint actions. eps-prediction error via the implied eps of the z_0 head."""
+        n = target.shape[0]
+        i = torch.randint(0, self.steps, (n,), generator=generator).to(target.device)
+        eps = torch.randn(target.shape, generator=generator).to(target.device)
+        ab = self.abar[i][:, None]
+        z_t = ab.sqrt() * target + (1 - ab).sqrt() * eps
+        z0_hat = self.denoise(z_t, out.features + out.time_h[i])    # phi and t terms reused
+        eps_hat = (z_t - ab.sqrt() * z0_hat) / (1 - ab).sqrt()
+        return (weight * (eps - eps_hat).pow(2).mean(-1)).mean()
+
+
+def make_actor(method: str, obs_dim: int, k_pull: int, n_dest: int, hidden: int,
+               activation: str, latent_dim: int, steps: int) -> nn.Module:
+    if method == "happo":
+        return MLPActor(obs_dim, k_pull, n_dest, hidden, activation)
+    if method == "dhappo":
+        return DiffusionActor(obs_dim, k_pull, n_dest, hidden, activation, latent_dim, steps)
+    raise ValueError(f"method: must be one of ('happo', 'dhappo'), got {method!r}")
+
+
+# --- the masked categorical, one per task slot ----------------------------------------------
+LOGIT_BOUND = 30.0   # |logit| <= 30: probability ratios up to e^60 within a slot, and exp()
+                     # can neither overflow nor underflow, so no max-subtraction is needed
+
+
+class _MaskedCategorical(torch.autograd.Function):
+    """Per task slot: log-prob of the taken destination and entropy, masked destinations at
+    probability exactly 0 (exp() multiplied by the 0/1 mask). Logits are clamped to
+    +-LOGIT_BOUND in the forward pass only (straight-through: the bound is a numerical guard, not
+    part of the model). Analytic backward: autograd through these ~12 elementwise ops cost 3x
+    more on CPU at these sizes."""
+
+    @staticmethod
+    def forward(ctx, logits: Tensor, allowed: Tensor, actions: Tensor) -> tuple[Tensor, Tensor]:
+        z = logits.clamp(-LOGIT_BOUND, LOGIT_BOUND)
+        e = z.exp().mul_(allowed)                             # (B, D, K)
+        s = e.sum(1)                                          # (B, K)
+        log_s = s.log()
+        p = e.div_(s.unsqueeze(1))
+        taken = z.gather(1, actions.unsqueeze(1)).squeeze(1) - log_s
+        ent = log_s - (p * z).sum(1)                          # -sum p log p, log p = z - log s
+        ctx.save_for_backward(z, p, log_s, ent, actions)
+        return taken, ent
+
+    @staticmethod
+    def backward(ctx, g_taken: Tensor | None, g_ent: Tensor | None):
+        z, p, log_s, ent, actions = ctx.saved_tensors
+        g_taken = torch.zeros_like(ent) if g_taken is None else g_taken
+        g_ent = torch.zeros_like(ent) if g_ent is None else g_ent
+        # d taken / d z_j = 1[j = a] - p_j;  d ent / d z_j = -p_j (z_j - log s + ent)
+        c = g_taken + (ent - log_s) * g_ent
+        grad = torch.addcmul(c.unsqueeze(1), z, g_ent.unsqueeze(1)).mul_(p).neg_()
+        grad.scatter_add_(1, actions.unsqueeze(1), g_taken.unsqueeze(1))
+        return grad, None, None
+
+
+def masked_probs(logits: Tensor, allowed: Tensor) -> Tensor:
+    """(B, D, K) probabilities of every destination, exactly 0 where masked."""
+    e = logits.clamp(-LOGIT_BOUND, LOGIT_BOUND).exp() * allowed.to(logits.dtype)
+    return e / e.sum(1, keepdim=True)
+
+
+def slot_log_prob_and_entropy(logits: Tensor, allowed: Tensor, actions: Tensor
+                              ) -> tuple[Tensor, Tensor]:
+    """(B, K) log-prob of the taken destination and (B, K) entropy, per task slot.
+    allowed: 0/1 (B, D, K), at least one destination allowed per slot; the taken destinations
+    must be allowed ones (the log-prob of a masked destination is not -inf but meaningless)."""
+    return _MaskedCategorical.apply(logits, allowed.to(logits.dtype), actions)
+
+
+def log_prob_and_entropy(logits: Tensor, allowed: Tensor, actions: Tensor,
+                         active: Tensor) -> tuple[Tensor, Tensor]:
+    """Per sample: log-prob of its joint action and entropy of its joint distribution, both
+    summed over the ACTIVE task slots only (empty slots are not decisions)."""
+    taken, ent = slot_log_prob_and_entropy(logits, allowed, actions)
+    return (taken * active).sum(-1), (ent * active).sum(-1)
+
+
+def sample_actions(logits: Tensor, allowed: Tensor, generator: torch.Generator | None,
+                   deterministic: bool = False) -> Tensor:
+    """(B, K) destinations drawn from the masked categoricals (or their modes).
+
+    Inverse-CDF sampling: one uniform per slot (Gumbel-max would need one per destination); the
+    first destination whose cumulative weight exceeds u * total. A masked destination adds 0
+    to the cumulative sum, so it can never be the first to exceed it."""
+    allowed = allowed.bool()
+    if deterministic:
+        # max().indices: an order of magnitude faster than argmax() over a middle axis on CPU
+        return torch.where(allowed, logits, float("-inf")).max(1).indices
+    cum = (logits.clamp(-LOGIT_BOUND, LOGIT_BOUND).exp() * allowed).cumsum(1)   # (B, D, K)
+    total = cum[:, -1]
+    u = torch.rand(total.shape, generator=generator).to(logits.device)
+    # strictly below the total even where u * total rounds up to it
+    thr = torch.minimum(u * total, torch.nextafter(total, torch.zeros_like(total)))
+    return (cum <= thr.unsqueeze(1)).sum(1)
+
+
+@torch.no_grad()
+def act_all(actors, obs: Tensor, allowed: Tensor, generator: torch.Generator | None,
+            deterministic: bool = False) -> tuple[Tensor, Tensor]:
+    """Every agent's own actor on its own observation.
+
+    obs (E, U, obs_dim), allowed (E, U, n_dest, k_pull) -> actions (E, U, k_pull) and the noise
+    they were drawn with (E, U, noise_dim). Deterministic: argmax under the mask and, for the
+    diffusion actor, the prior's mode z_K = 0 as the latent. Random draws come from `generator`
+    on the CPU, so a run is reproducible whatever the device.
+    """
+    E, U = obs.shape[:2]
+    noise_dim = actors[0].noise_dim
+    device = next(actors[0].parameters()).device
+    noise = torch.zeros(E, U, noise_dim)
+    if noise_dim and not deterministic:
+        noise = torch.randn(E, U, noise_dim, generator=generator)
+    noise, obs, allowed = noise.to(device), obs.to(device), allowed.to(device)
+    logits = torch.stack([actor(obs[:, u], noise[:, u]).logits for u, actor in enumerate(actors)],
+                         dim=1)                                  # (E, U, D, K)
+    flat = lambda x: x.reshape(E * U, *x.shape[2:])              # noqa: E731
+    actions = sample_actions(flat(logits), flat(allowed), generator, deterministic)
+    return actions.view(E, U, -1), noise

@@ -1,0 +1,101 @@
+"""Training throughput: `python -m lain.marl.bench [--json]` (and `python -m lain.bench train`).
+
+One env-step = one slot of one episode, all agents. For each method, one warm-up update, then
+timed updates at the pipeline's settings (params.yaml: n_envs, minibatch_size, ppo_epochs, ...)
+with 6 UAVs, hidden 128, latent 32, K = 5. Reported: env-steps/s of the whole loop (wall clock),
+the time per update split into rollout (simulator vs policy) and update, and env-steps per
+second of this process's CPU time, which other work on a shared machine disturbs less.
+"""
+from __future__ import annotations
+
+import argparse
+import json as jsonlib
+import os
+import platform
+import time
+from pathlib import Path
+
+import torch
+
+from lain.config import load_params, with_overrides
+from lain.marl.train import METHODS, Runner
+
+__all__ = ["bench_train", "TARGETS"]
+
+TARGETS = {"happo": 4000.0, "dhappo": 1000.0}     # env-steps/s asked for on a 2-core CPU
+BENCH_SIZES = {"scenario.n_uavs": 6, "training.hidden": 128, "training.latent_dim": 32,
+               "training.diffusion_steps": 5}
+
+
+def _default_params_path() -> Path:
+    here = Path.cwd() / "params.yaml"
+    return here if here.exists() else Path(__file__).resolve().parents[2] / "params.yaml"
+
+
+def bench_one(method: str, params, updates: int = 2, seed: int = 0) -> dict:
+    runner = Runner(method, params, seed)
+    runner.run_update()                                   # warm-up (allocations, first calls)
+    runner.timing.clear()
+    t0 = time.perf_counter()
+    for _ in range(updates):
+        runner.run_update()
+    wall = time.perf_counter() - t0
+    steps = updates * runner.steps_per_update
+    t = runner.timing
+    return {"method": method, "env_steps_per_s": steps / wall,
+            "target_env_steps_per_s": TARGETS[method],
+            "meets_target": bool(steps / wall >= TARGETS[method]),
+            "rollout_s_per_update": t["rollout_s"] / updates,
+            "env_s_per_update": t["env_s"] / updates,
+            "policy_s_per_update": (t["rollout_s"] - t["env_s"]) / updates,
+            "update_s_per_update": t["update_s"] / updates,
+            "env_steps_per_cpu_s": steps / (t["rollout_cpu_s"] + t["update_cpu_s"]),
+            "env_steps_per_update": runner.steps_per_update}
+
+
+def bench_train(json: bool = False, methods: tuple[str, ...] = METHODS, updates: int = 2,
+                params_path: str | Path | None = None, overrides: dict | None = None) -> dict:
+    """Measure; print nothing (`json` is accepted for lain.bench's call, which prints the
+    result as a table or as JSON). Returns {"bench", "machine", "settings", "rows"}."""
+    params = load_params(params_path or _default_params_path())
+    params = with_overrides(params, {**BENCH_SIZES, **(overrides or {})})
+    cfg = params.training
+    torch.set_num_threads(cfg.torch_threads)
+    settings = (f"{params.scenario.n_uavs} UAVs, k_pull {params.scenario.k_pull}, n_envs "
+                f"{cfg.n_envs} x {params.scenario.slots} slots per update, minibatch "
+                f"{cfg.minibatch_size}, {cfg.ppo_epochs} epochs, hidden {cfg.hidden}, latent "
+                f"{cfg.latent_dim}, K {cfg.diffusion_steps}, {cfg.torch_threads} torch thread(s), "
+                f"device {cfg.device}")
+    machine = (f"{platform.machine()}, {os.cpu_count()} cpu, load {os.getloadavg()[0]:.2f}, "
+               f"torch {torch.__version__}")
+    return {"bench": "train", "machine": machine, "settings": settings,
+            "rows": [bench_one(m, params, updates) for m in methods]}
+
+
+def table(result: dict) -> str:
+    lines = [f"# train throughput ({result['machine']})", result["settings"],
+             f"{'method':8s} {'env-steps/s':>12s} {'target':>8s} {'rollout s':>10s} "
+             f"{'(env)':>7s} {'(policy)':>9s} {'update s':>9s} {'per cpu-s':>10s}"
+             "   (seconds per update)"]
+    for r in result["rows"]:
+        lines.append(f"{r['method']:8s} {r['env_steps_per_s']:12.0f} "
+                     f"{r['target_env_steps_per_s']:8.0f} {r['rollout_s_per_update']:10.3f} "
+                     f"{r['env_s_per_update']:7.3f} {r['policy_s_per_update']:9.3f} "
+                     f"{r['update_s_per_update']:9.3f} {r['env_steps_per_cpu_s']:10.0f}"
+                     + ("" if r["meets_target"] else "  below target"))
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(prog="python -m lain.marl.bench", description=__doc__)
+    ap.add_argument("--json", action="store_true", help="print one JSON object")
+    ap.add_argument("--updates", type=int, default=2, help="timed updates per method")
+    ap.add_argument("--method", choices=METHODS, action="append", help="default: both")
+    args = ap.parse_args(argv)
+    result = bench_train(json=args.json, methods=tuple(args.method or METHODS),
+                         updates=args.updates)
+    print(jsonlib.dumps(result) if args.json else table(result))
+
+
+if __name__ == "__main__":
+    main()

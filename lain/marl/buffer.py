@@ -1,0 +1,78 @@
+"""Rollout storage and GAE.
+
+A rollout is T steps of n_envs parallel episodes, stored time-major (T, E, ...) as CPU tensors.
+The diffusion actor's noise is stored with the actions so that the update re-evaluates every
+policy on exactly the latent the action was drawn with.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import numpy as np
+import torch
+from torch import Tensor
+
+__all__ = ["Rollout", "gae"]
+
+
+@dataclass
+class Rollout:
+    obs: Tensor        # (T, E, U, obs_dim) float32
+    state: Tensor      # (T, E, state_dim) float32
+    allowed: Tensor    # (T, E, U, n_dest, k_pull) bool (destination axis moved before the slots)
+    active: Tensor     # (T, E, U, k_pull) bool
+    actions: Tensor    # (T, E, U, k_pull) int64
+    noise: Tensor      # (T, E, U, noise_dim) float32 (noise_dim = 0 for the MLP actor)
+    values: Tensor     # (T + 1, E) normalised V predictions; row T is the bootstrap V(s_T)
+    rewards: Tensor    # (T, E) team reward = mean over agents (SPEC 7)
+    dones: Tensor      # (T, E) bool: step t ended the episode (a true terminal)
+
+    @classmethod
+    def empty(cls, T: int, E: int, U: int, obs_dim: int, state_dim: int, k_pull: int,
+              n_dest: int, noise_dim: int) -> "Rollout":
+        z = torch.zeros
+        return cls(z(T, E, U, obs_dim), z(T, E, state_dim),
+                   z(T, E, U, n_dest, k_pull, dtype=torch.bool),
+                   z(T, E, U, k_pull, dtype=torch.bool),
+                   z(T, E, U, k_pull, dtype=torch.int64), z(T, E, U, noise_dim),
+                   z(T + 1, E), z(T, E), z(T, E, dtype=torch.bool))
+
+    def put_obs(self, t: int, step) -> None:
+        """Store what the agents see at step t (an env Step)."""
+        self.obs[t] = torch.from_numpy(np.asarray(step.obs, dtype=np.float32))
+        self.state[t] = torch.from_numpy(np.asarray(step.state, dtype=np.float32))
+        mask = torch.from_numpy(np.asarray(step.action_mask, dtype=bool))
+        self.allowed[t] = mask.transpose(-1, -2)
+        self.active[t] = torch.from_numpy(np.asarray(step.active, dtype=bool))
+
+    def put_action(self, t: int, actions: Tensor, noise: Tensor) -> None:
+        self.actions[t] = actions
+        self.noise[t] = noise
+
+    def put_outcome(self, t: int, step) -> None:
+        """Store what step t led to: its reward (averaged over agents) and whether it ended."""
+        self.rewards[t] = torch.from_numpy(np.asarray(step.reward, dtype=np.float32)).mean(-1)
+        self.dones[t] = torch.from_numpy(np.asarray(step.done, dtype=bool))
+
+    def to(self, device) -> "Rollout":
+        return Rollout(**{f.name: getattr(self, f.name).to(device) for f in fields(self)})
+
+
+def gae(rewards: Tensor, values: Tensor, dones: Tensor, gamma: float, lam: float
+        ) -> tuple[Tensor, Tensor]:
+    """Generalised advantage estimation, time-major.
+
+    rewards, dones: (T, E); values: (T + 1, E) denormalised, values[T] = V(s_T) for a rollout cut
+    before the episode ends. A done at step t is a true terminal (the state carries the time):
+    nothing is bootstrapped across it, and the next row belongs to a new episode.
+    Returns (advantages, returns), each (T, E).
+    """
+    T = rewards.shape[0]
+    adv = torch.zeros_like(rewards)
+    last = torch.zeros_like(rewards[0])
+    for t in reversed(range(T)):
+        live = 1.0 - dones[t].float()
+        delta = rewards[t] + gamma * values[t + 1] * live - values[t]
+        last = delta + gamma * lam * live * last
+        adv[t] = last
+    return adv, adv + values[:-1]

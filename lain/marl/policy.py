@@ -1,0 +1,66 @@
+"""A trained checkpoint as an offloader: `offloader(env, step) -> actions` (n_envs, U, k_pull).
+
+It reads only what a deployed UAV would have: step.obs and step.action_mask (active slots need
+no special care: an empty slot allows only destination 0, and the env ignores inactive slots).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from lain.marl.actors import act_all, make_actor
+from lain.marl.checkpoint import CheckpointError, read_checkpoint
+from lain.marl.happo import Sizes
+
+__all__ = ["LearnedOffloader", "load_policy"]
+
+
+class LearnedOffloader:
+    def __init__(self, sizes: Sizes, actors: nn.ModuleList, deterministic: bool = True,
+                 seed: int = 0, source: str = "checkpoint"):
+        self.sizes, self.actors, self.deterministic = sizes, actors.eval(), deterministic
+        self.generator = torch.Generator().manual_seed(seed)
+        self.source = source
+
+    def check(self, env) -> None:
+        s, want = self.sizes, {"n_agents": self.sizes.n_agents, "obs_dim": self.sizes.obs_dim,
+                               "k_pull": self.sizes.k_pull, "n_dest": self.sizes.n_dest}
+        got = {k: int(getattr(env, k)) for k in want}
+        if got != want:
+            diff = ", ".join(f"{k} {want[k]} (trained) vs {got[k]} (this env)"
+                             for k in want if want[k] != got[k])
+            raise CheckpointError(f"{self.source}: a {s.method} policy trained for another "
+                                  f"scenario size: {diff}")
+
+    def __call__(self, env, step) -> np.ndarray:
+        self.check(env)
+        obs = torch.from_numpy(np.asarray(step.obs, dtype=np.float32))
+        allowed = torch.from_numpy(np.asarray(step.action_mask, dtype=bool)).transpose(-1, -2)
+        actions, _ = act_all(self.actors, obs, allowed, self.generator, self.deterministic)
+        return actions.cpu().numpy()
+
+
+def load_policy(checkpoint_path: str | Path, device: str = "cpu", deterministic: bool = True,
+                seed: int = 0) -> LearnedOffloader:
+    """The actors of a lain.marl checkpoint as an offloader for lain.evaluate.
+
+    deterministic=True: per task slot the most probable allowed destination; the diffusion actor
+    uses the fixed latent z_K = 0 (the prior's mode). deterministic=False samples, with its own
+    generator seeded by `seed`.
+    """
+    ck = read_checkpoint(checkpoint_path)
+    try:
+        sizes = Sizes(**ck["sizes"])
+        actors = nn.ModuleList(
+            make_actor(sizes.method, sizes.obs_dim, sizes.k_pull, sizes.n_dest, sizes.hidden,
+                       sizes.activation, sizes.latent_dim, sizes.diffusion_steps)
+            for _ in range(sizes.n_agents))
+        for actor, sd in zip(actors, ck["algo"]["actors"], strict=True):
+            actor.load_state_dict(sd)
+    except (KeyError, TypeError, ValueError, RuntimeError) as exc:
+        raise CheckpointError(f"{checkpoint_path}: cannot rebuild the actors "
+                              f"({type(exc).__name__}: {exc})") from None
+    return LearnedOffloader(sizes, actors.to(device), deterministic, seed, str(checkpoint_path))

@@ -1,0 +1,254 @@
+"""The training loop: collect from BatchedEnv, update, log the curve, checkpoint, resume.
+
+Every update collects one whole episode of each of the `n_envs` parallel episodes
+(n_envs * scenario.slots env-steps), from a fresh BatchedEnv whose seed is derived from
+(seed, update index). Episodes therefore never straddle an update, and resuming needs no
+simulator state: a checkpoint taken after update k holds everything else (weights, optimisers,
+value normaliser, RNG states, counters, the curve so far), so a resumed run repeats exactly what
+the uninterrupted run would have done.
+"""
+from __future__ import annotations
+
+import math
+import random
+import time
+from collections import defaultdict
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import pandas as pd
+import torch
+from tqdm.auto import tqdm
+
+from lain.config import Params
+from lain.marl.buffer import Rollout
+from lain.marl.checkpoint import CheckpointError, read_checkpoint, save_checkpoint
+from lain.marl.happo import HAPPO, Sizes
+
+__all__ = ["METHODS", "Runner", "TrainResult", "train", "resolve_device", "CURVE_METRICS"]
+
+METHODS = ("happo", "dhappo")
+CURVE_METRICS = ("episode_reward", "energy_efficiency_bit_per_j", "completion_ratio",
+                 "avg_latency_s")
+# Training keys that may change between an interrupted run and its resumption.
+RESUMABLE_KEYS = ("total_env_steps", "checkpoint_every_updates", "torch_threads", "device")
+
+EnvFactory = Callable[[int], Any]      # update index -> a BatchedEnv-like object
+
+
+def resolve_device(name: str) -> torch.device:
+    if name == "cuda" and not torch.cuda.is_available():
+        raise RuntimeError("training.device: 'cuda' was asked for but CUDA is not available "
+                           "(use 'auto' to fall back to the CPU)")
+    if name == "auto":
+        name = "cuda" if torch.cuda.is_available() else "cpu"
+    return torch.device(name)
+
+
+def env_seed(seed: int, update: int) -> int:
+    """Independent env stream per (run seed, update)."""
+    return int(np.random.SeedSequence([seed, update]).generate_state(1)[0])
+
+
+def default_env_factory(params: Params, seed: int) -> EnvFactory:
+    from lain.env import BatchedEnv
+    sc, n_envs = params.scenario, params.training.n_envs
+    return lambda update: BatchedEnv(sc, n_envs, env_seed(seed, update), assigner=sc.assigner,
+                                     ledger=False)
+
+
+def run_identity(method: str, params: Params, seed: int) -> dict:
+    """What must match for a checkpoint to be resumed: method, seed, scenario, training."""
+    training = {k: v for k, v in params.training.model_dump(mode="json").items()
+                if k not in RESUMABLE_KEYS}
+    return {"method": method, "seed": seed, "scenario": params.scenario.model_dump(mode="json"),
+            "training": training}
+
+
+def _differences(a: Any, b: Any, where: str = "") -> list[str]:
+    if isinstance(a, dict) and isinstance(b, dict):
+        return [d for k in sorted(set(a) | set(b), key=str)
+                for d in _differences(a.get(k), b.get(k), f"{where}.{k}" if where else str(k))]
+    if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)) and len(a) == len(b):
+        return [d for i, (x, y) in enumerate(zip(a, b))
+                for d in _differences(x, y, f"{where}[{i}]")]
+    return [] if a == b else [f"{where}: checkpoint {a!r}, now {b!r}"]
+
+
+class Runner:
+    """One training run in memory: the env factory, the learner, RNGs, counters, the curve.
+    train() drives it and saves it; the benchmark times its two halves."""
+
+    def __init__(self, method: str, params: Params, seed: int,
+                 make_env: EnvFactory | None = None):
+        if method not in METHODS:
+            raise ValueError(f"method: must be one of {METHODS}, got {method!r}")
+        self.method, self.params, self.seed = method, params, seed
+        self.cfg = cfg = params.training
+        self.make_env = make_env or default_env_factory(params, seed)
+        torch.set_num_threads(cfg.torch_threads)
+        random.seed(seed)
+        np.random.seed(seed % 2 ** 32)
+        torch.manual_seed(seed)                          # network initialisation
+        self._env = self.make_env(0)
+        e = self._env
+        self.sizes = Sizes(method, e.n_agents, e.obs_dim, e.state_dim, e.k_pull, e.n_dest,
+                           cfg.hidden, cfg.activation, cfg.latent_dim, cfg.diffusion_steps)
+        self.algo = HAPPO(self.sizes, cfg, resolve_device(cfg.device))
+        self.rng = np.random.default_rng(seed)           # agent order, minibatches
+        self.gen = torch.Generator().manual_seed(seed)   # action sampling, diffusion noise
+        self.update_idx, self.env_steps = 0, 0
+        self.curve: list[dict] = []
+        self.timing: dict[str, float] = defaultdict(float)
+
+    @property
+    def steps_per_update(self) -> int:
+        return self.cfg.n_envs * self.params.scenario.slots
+
+    def n_updates(self) -> int:
+        return math.ceil(self.cfg.total_env_steps / self.steps_per_update)
+
+    def _env_for(self, update: int):
+        env = self._env if self._env is not None and update == 0 else self.make_env(update)
+        self._env = None                                 # the probe env serves update 0 only
+        return env
+
+    def collect(self) -> tuple[Rollout, pd.DataFrame]:
+        """One episode of every env under the current policies."""
+        t0, c0 = time.perf_counter(), time.process_time()
+        env = self._env_for(self.update_idx)
+        s = self.sizes
+        T, E = self.params.scenario.slots, self.cfg.n_envs
+        ro = Rollout.empty(T, E, s.n_agents, s.obs_dim, s.state_dim, s.k_pull, s.n_dest,
+                           self.algo.noise_dim)
+        env_s = 0.0
+        step = env.reset()
+        for t in range(T):
+            ro.put_obs(t, step)
+            ro.values[t] = self.algo.values(ro.state[t]).cpu()
+            actions, noise = self.algo.act(ro.obs[t], ro.allowed[t], self.gen)
+            ro.put_action(t, actions.cpu(), noise.cpu())
+            t1 = time.perf_counter()
+            step = env.step(ro.actions[t].numpy())
+            env_s += time.perf_counter() - t1
+            ro.put_outcome(t, step)
+        ro.values[T] = self.algo.values(torch.from_numpy(np.asarray(step.state, np.float32))).cpu()
+        metrics = env.metrics()
+        self.timing["env_s"] += env_s
+        self.timing["rollout_s"] += time.perf_counter() - t0
+        self.timing["rollout_cpu_s"] += time.process_time() - c0
+        return ro, metrics
+
+    def learn(self, ro: Rollout) -> dict:
+        t0, c0 = time.perf_counter(), time.process_time()
+        info = self.algo.update(ro, self.rng, self.gen)
+        self.timing["update_s"] += time.perf_counter() - t0
+        self.timing["update_cpu_s"] += time.process_time() - c0
+        return info
+
+    def run_update(self) -> dict:
+        ro, metrics = self.collect()
+        info = self.learn(ro)
+        self.update_idx += 1
+        self.env_steps += self.steps_per_update
+        row = {"update": self.update_idx, "env_steps": self.env_steps, "episodes": len(metrics)}
+        for k in CURVE_METRICS:
+            row[k] = float(metrics[k].mean()) if len(metrics) else float("nan")
+        row.update(info)
+        self.curve.append(row)
+        return row
+
+    # --- checkpoints ---------------------------------------------------------------------------
+    def state_dict(self) -> dict:
+        return {"identity": run_identity(self.method, self.params, self.seed),
+                "sizes": asdict(self.sizes), "algo": self.algo.state_dict(),
+                "rng": {"numpy": self.rng.bit_generator.state, "torch": self.gen.get_state(),
+                        "torch_global": torch.get_rng_state(), "python": random.getstate()},
+                "update": self.update_idx, "env_steps": self.env_steps, "curve": self.curve}
+
+    def save(self, path: str | Path) -> Path:
+        return save_checkpoint(path, self.state_dict())
+
+    def load(self, path: str | Path) -> None:
+        ck = read_checkpoint(path)
+        try:
+            diffs = _differences(ck["identity"], run_identity(self.method, self.params, self.seed))
+            if diffs:
+                raise CheckpointError(
+                    f"{path}: belongs to another run, cannot resume: " + "; ".join(diffs[:8])
+                    + ("; ..." if len(diffs) > 8 else "")
+                    + ". Use another out_dir, or delete the checkpoint to start over.")
+            if ck["sizes"] != asdict(self.sizes):
+                raise CheckpointError(f"{path}: network sizes {ck['sizes']} differ from this "
+                                      f"environment's {asdict(self.sizes)}")
+            self.algo.load_state_dict(ck["algo"])
+            rng = ck["rng"]
+            self.rng.bit_generator.state = rng["numpy"]
+            self.gen.set_state(rng["torch"])
+            torch.set_rng_state(rng["torch_global"])
+            random.setstate(rng["python"])
+            self.update_idx, self.env_steps = int(ck["update"]), int(ck["env_steps"])
+            self.curve = list(ck["curve"])
+        except CheckpointError:
+            raise
+        except (KeyError, TypeError, ValueError, RuntimeError) as exc:
+            raise CheckpointError(f"{path}: incompatible checkpoint ({type(exc).__name__}: {exc})"
+                                  ) from None
+        self._env = None
+
+
+@dataclass(frozen=True)
+class TrainResult:
+    out_dir: Path
+    checkpoint: Path
+    curve_csv: Path
+    updates: int
+    env_steps: int
+
+    def curve(self) -> pd.DataFrame:
+        """curve.csv: one row per update (env_steps, episode_reward, the three metrics, losses)."""
+        return pd.read_csv(self.curve_csv)
+
+
+def _write_curve(path: Path, rows: list[dict]) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    pd.DataFrame(rows).to_csv(tmp, index=False)
+    tmp.replace(path)
+
+
+def train(method: str, params: Params, seed: int, out_dir: str | Path, *, progress: bool = True,
+          make_env: EnvFactory | None = None) -> TrainResult:
+    """Train `method` ('happo' | 'dhappo') for params.training.total_env_steps env-steps.
+
+    Writes out_dir/curve.csv (one row per update) and out_dir/checkpoint.pt (every
+    checkpoint_every_updates updates and at the end). If out_dir already holds a checkpoint of
+    the same run (method, seed, scenario and training settings other than RESUMABLE_KEYS), the
+    run continues from it; a checkpoint of another run, or an unreadable one, raises
+    CheckpointError. `make_env(update)` replaces the BatchedEnv factory (tests).
+    """
+    cfg = params.training
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    ckpt, curve_csv = out / "checkpoint.pt", out / "curve.csv"
+    runner = Runner(method, params, seed, make_env)
+    if ckpt.exists():
+        runner.load(ckpt)
+    n_updates = runner.n_updates()
+    with tqdm(total=n_updates * runner.steps_per_update, initial=runner.env_steps,
+              disable=not progress, desc=method, unit="step", dynamic_ncols=True) as bar:
+        while runner.update_idx < n_updates:
+            row = runner.run_update()
+            _write_curve(curve_csv, runner.curve)
+            if runner.update_idx % cfg.checkpoint_every_updates == 0 or \
+                    runner.update_idx == n_updates:
+                runner.save(ckpt)
+            bar.update(runner.steps_per_update)
+            bar.set_postfix(reward=f"{row['episode_reward']:.2f}",
+                            completion=f"{row['completion_ratio']:.3f}")
+    if runner.curve:
+        _write_curve(curve_csv, runner.curve)
+    if not ckpt.exists():
+        runner.save(ckpt)
+    return TrainResult(out, ckpt, curve_csv, runner.update_idx, runner.env_steps)
