@@ -152,5 +152,10 @@ profiles:                     # dotted overrides; `make repro PROFILE=smoke` sel
     sweeps.fig5.values: [2, 6]
     sweeps.fig6.values: [1.1]
     sweeps.fig7.values: [1.8e7]
-  default: {}
-  paper: {}
+  default: {}                 # what `make repro` runs: sized to fit 60 min on 2 cores (README, Budgets)
+  paper:                      # the paper's budget: 4M env-steps per run, 5 seeds (weeks on 2 cores)
+    training.n_envs: 32
+    training.total_env_steps: 4000000
+    training.checkpoint_every_updates: 20
+    experiments.seeds: [0, 1, 2, 3, 4]
+    evaluation.episodes: 32

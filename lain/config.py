@@ -409,7 +409,10 @@ def main(argv: list[str] | None = None) -> int:
         out = Path(args.out)
         out.parent.mkdir(parents=True, exist_ok=True)
         tmp = out.with_suffix(out.suffix + ".tmp")
-        tmp.write_text(json.dumps(params.model_dump(mode="json"), indent=1, sort_keys=True))
+        # The profile is already applied: leave the profiles out, so that editing another
+        # profile does not invalidate every stage downstream of this file.
+        resolved = params.model_dump(mode="json", exclude={"profiles"})
+        tmp.write_text(json.dumps(resolved, indent=1, sort_keys=True))
         tmp.replace(out)
     return 0
 
