@@ -122,16 +122,16 @@ stages:
       - runs/train/${item.method}-${item.setting}-${item.seed}.ipynb
       - models/${item.method}/${item.setting}/${item.seed}
 
-  # Fig. 4: D-HAPPO variants on the default setting.
+  # Fig. 4: D-HAPPO variants on the default setting, every seed of a variant in one stage
+  # (experiments.parallel_runs at once: the runs are single-threaded and the machine has 2 cores).
   train_fig4:
     matrix:
       variant: ${fig4_variants}
-      seed: ${seeds}
     cmd: >-
-      papermill notebooks/train.ipynb runs/train/fig4-${item.variant}-${item.seed}.ipynb
+      papermill notebooks/train.ipynb runs/train/fig4-${item.variant}.ipynb
       -k python3 --cwd . --log-level ERROR -p profile ${profile} -p method dhappo
-      -p variant ${item.variant} -p seed ${item.seed} -p progress False
-      -p out_dir models/fig4/${item.variant}/${item.seed}
+      -p variant ${item.variant} -p every_seed True -p progress False
+      -p out_dir models/fig4/${item.variant}
     deps:
       - runs/params.json
       - notebooks/train.ipynb
@@ -145,11 +145,12 @@ stages:
     params:
       - scenario
       - training
+      - experiments.seeds
       - experiments.fig4.${item.variant}
       - profiles.${profile}
     outs:
-      - runs/train/fig4-${item.variant}-${item.seed}.ipynb
-      - models/fig4/${item.variant}/${item.seed}
+      - runs/train/fig4-${item.variant}.ipynb
+      - models/fig4/${item.variant}
 
   # One point of a sweep: the five methods and the references on the evaluation episodes.
   evaluate:

@@ -122,6 +122,8 @@ sweeps:                       # Figs. 5-7 (SPEC 11)
 
 experiments:                  # what the pipeline trains (lain/experiments.py)
   seeds: [0, 1]               # training seeds per (method, setting); curves show 95% bands over them
+  parallel_runs: 2            # Fig. 4 stages train their seeds this many at once (one process
+                              # and one thread each; results equal sequential training)
   fig4_variants: [act_relu, act_sigmoid, act_selu, act_leaky_relu, lr_1e-4, lr_1e-3, lr_5e-3,
                   hid_64, hid_256, hid_512, hid_1024, lat_8, lat_16, lat_64, lat_128]
   fig4:                       # Fig. 4: D-HAPPO on the default setting, one change each (SPEC 11)
@@ -152,7 +154,10 @@ profiles:                     # dotted overrides; `make repro PROFILE=smoke` sel
     sweeps.fig5.values: [2, 6]
     sweeps.fig6.values: [1.1]
     sweeps.fig7.values: [1.8e7]
-  default: {}                 # what `make repro` runs: sized to fit 60 min on 2 cores (README, Budgets)
+  default:                    # what `make repro` runs: sized to fit 60 min on 2 cores (README, Budgets)
+    # Fig. 4 without hidden 1024: at 5.5 min per run here it alone would take ~10 of the 60 min.
+    experiments.fig4_variants: [act_relu, act_sigmoid, act_selu, act_leaky_relu, lr_1e-4, lr_1e-3,
+                                lr_5e-3, hid_64, hid_256, hid_512, lat_8, lat_16, lat_64, lat_128]
   paper:                      # the paper's budget: 4M env-steps per run, 5 seeds (weeks on 2 cores)
     training.n_envs: 32
     training.total_env_steps: 4000000

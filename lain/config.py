@@ -234,6 +234,7 @@ class Experiments(Strict):
     seeds: tuple[int, ...] = Field(min_length=1)       # training seeds per (method, setting)
     fig4: dict[str, Variant] = Field(default_factory=dict)
     fig4_variants: tuple[str, ...] = ()                  # which fig4 entries the profile trains
+    parallel_runs: int = Field(default=1, ge=1)          # Fig. 4 seeds trained at once
 
     @model_validator(mode="after")
     def _variants_exist(self) -> "Experiments":

@@ -16,7 +16,7 @@ import pytest
 import torch
 
 from lain.config import load_params, with_overrides
-from lain.marl import CheckpointError, load_policy, train
+from lain.marl import CheckpointError, load_policy, train, train_seeds
 from lain.marl.actors import (DiffusionActor, MLPActor, act_all, log_prob_and_entropy,
                               masked_probs, sample_actions, slot_log_prob_and_entropy)
 from lain.marl.buffer import gae
@@ -506,3 +506,21 @@ def test_cuda_asked_without_cuda_is_a_clear_error(base_params, tmp_path):
                                               "training.total_env_steps": 24}),
                 0, tmp_path / "auto", progress=False, make_env=fake_factory())
     assert res.updates == 1
+
+
+def test_seeds_trained_side_by_side_equal_sequential_runs(base_params, tmp_path):
+    # the Fig. 4 stages train their seeds in parallel processes: that must not change a result
+    params = with_overrides(tiny(base_params), {
+        "scenario.n_uavs": 2, "scenario.slots": 4, "scenario.epoch_slots": 2,
+        "training.n_envs": 2, "training.total_env_steps": 16})
+    side = train_seeds("dhappo", params, [0, 1], tmp_path / "side", workers=2, progress=False)
+    assert sorted(side) == [0, 1]
+    for seed in (0, 1):
+        alone = train("dhappo", params, seed, tmp_path / "alone" / str(seed), progress=False)
+        assert side[seed].out_dir == tmp_path / "side" / str(seed)
+        assert side[seed].updates == alone.updates == 2
+        pd.testing.assert_frame_equal(side[seed].curve(), alone.curve())
+        for a, b in zip(weights(side[seed].checkpoint), weights(alone.checkpoint)):
+            for k in a:
+                assert torch.equal(a[k], b[k]), k
+    assert not side[0].curve()["policy_loss"].equals(side[1].curve()["policy_loss"])

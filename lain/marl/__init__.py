@@ -7,6 +7,7 @@ offloader), bench.py (throughput).
 """
 from lain.marl.checkpoint import CheckpointError
 from lain.marl.policy import LearnedOffloader, load_policy
-from lain.marl.train import METHODS, TrainResult, train
+from lain.marl.train import METHODS, TrainResult, train, train_seeds
 
-__all__ = ["train", "load_policy", "LearnedOffloader", "TrainResult", "CheckpointError", "METHODS"]
+__all__ = ["train", "train_seeds", "load_policy", "LearnedOffloader", "TrainResult",
+           "CheckpointError", "METHODS"]

@@ -10,9 +10,11 @@ the uninterrupted run would have done.
 from __future__ import annotations
 
 import math
+import multiprocessing
 import random
 import time
 from collections import defaultdict
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Callable
@@ -27,7 +29,7 @@ from lain.marl.buffer import Rollout
 from lain.marl.checkpoint import CheckpointError, read_checkpoint, save_checkpoint
 from lain.marl.happo import HAPPO, Sizes
 
-__all__ = ["METHODS", "Runner", "TrainResult", "train", "resolve_device", "CURVE_METRICS"]
+__all__ = ["METHODS", "Runner", "TrainResult", "train", "train_seeds", "resolve_device", "CURVE_METRICS"]
 
 METHODS = ("happo", "dhappo")
 CURVE_METRICS = ("episode_reward", "energy_efficiency_bit_per_j", "completion_ratio",
@@ -252,3 +254,29 @@ def train(method: str, params: Params, seed: int, out_dir: str | Path, *, progre
     if not ckpt.exists():
         runner.save(ckpt)
     return TrainResult(out, ckpt, curve_csv, runner.update_idx, runner.env_steps)
+
+
+def train_seeds(method: str, params: Params, seeds: tuple[int, ...] | list[int],
+                out_root: str | Path, *, workers: int = 1,
+                progress: bool = True) -> dict[int, TrainResult]:
+    """train() once per seed into out_root/<seed>, up to `workers` runs at once.
+
+    Each run is single-threaded (training.torch_threads), so on a machine with n cores n runs
+    side by side take about the time of one. Runs go to separate spawned processes and each
+    depends only on its own seed, so the results equal sequential training. An interrupted
+    call resumes, run by run, from the checkpoints.
+    """
+    out_root, seeds = Path(out_root), [int(s) for s in seeds]
+    workers = max(1, min(workers, len(seeds)))
+    if workers == 1:
+        return {s: train(method, params, s, out_root / str(s), progress=progress) for s in seeds}
+    pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
+    with pool, tqdm(total=len(seeds), disable=not progress, desc=f"{method} seeds",
+                    unit="run") as bar:
+        futures = {s: pool.submit(train, method, params, s, out_root / str(s), progress=False)
+                   for s in seeds}
+        results = {}
+        for s, future in futures.items():
+            results[s] = future.result()
+            bar.update(1)
+    return results
