@@ -29,7 +29,6 @@ fig4_variants:
 - hid_64
 - hid_256
 - hid_512
-- hid_1024
 - lat_8
 - lat_16
 - lat_64
