@@ -176,5 +176,33 @@ def curve_claims(curves: dict[str, list[pd.DataFrame]], panels: dict[str, list[s
     return out
 
 
+def flattening(curves: dict[str, list[pd.DataFrame]],
+               methods: tuple[str, ...] = ("happo", "dhappo")) -> pd.DataFrame:
+    """The budget's flattening check (issue 5), one row per method's default-setting curves.
+
+    Over the last fifth of the updates (at least two), `move` is how much the seed-mean reward
+    changes from the first to the last of them; `band` is the 95% half-width over seeds of the
+    last-fifth mean reward. The curves have flattened when |move| < band (with one seed there
+    is no band and the check cannot be made).
+    """
+    rows = []
+    for m in methods:
+        runs = curves.get(m) or []
+        if not runs:
+            continue
+        length = min(len(c) for c in runs)
+        n = max(2, length // 5)
+        tail = np.stack([c.episode_reward.to_numpy()[:length][-n:] for c in runs])
+        mean_tail = tail.mean(axis=0)
+        move = float(mean_tail[-1] - mean_tail[0])
+        level, band = mean_ci(tail.mean(axis=1))
+        holds = ("n/a (one seed)" if len(runs) < 2 else
+                 "yes" if abs(move) < band else "no")
+        rows.append({"method": m, "seeds": len(runs), "updates": length, "last_fifth": n,
+                     "last_fifth_mean": level, "move": move, "band_95": band,
+                     "flattened": holds})
+    return pd.DataFrame(rows)
+
+
 def claims_table(claims: list[Claim]) -> pd.DataFrame:
     return pd.DataFrame([c.__dict__ for c in claims])

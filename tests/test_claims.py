@@ -1,0 +1,83 @@
+"""lain.claims: the verdicts follow the numbers, and the budget's flattening check."""
+import numpy as np
+import pandas as pd
+import pytest
+from scipy import stats
+
+from lain.claims import _final, _steps_to, flattening, sweep_claims
+
+
+def curve(rewards, step=1600):
+    r = np.asarray(rewards, float)
+    return pd.DataFrame({"env_steps": step * np.arange(1, len(r) + 1), "episode_reward": r})
+
+
+def test_final_is_the_mean_of_the_last_fifth():
+    assert _final(curve(range(10))) == pytest.approx(8.5)       # last 2 of 10
+    assert _final(curve([1, 2, 3])) == 3.0                       # at least one update
+
+
+def test_steps_to_ninety_percent_of_the_final_level():
+    # from 0 to a final level of 10 (last 2 of 10 updates): 9 is first reached at update 5
+    c = curve([0, 2, 5, 8, 9, 10, 10, 10, 10, 10])
+    assert _steps_to(c) == 5 * 1600
+    down = curve([0, -2, -5, -8, -9, -10, -10, -10, -10, -10])   # falling curves work too
+    assert _steps_to(down) == 5 * 1600
+
+
+def test_flattening_by_hand():
+    a = curve([0, 5, 9, 10, 10, 12, 11, 10, 12, 13])
+    b = curve([0, 4, 8, 9, 11, 10, 12, 12, 10, 13])
+    row = flattening({"happo": [a, b]}, methods=("happo",)).iloc[0]
+    # last fifth of 10 updates: updates 9-10; seed means 11 and 13 -> move 2
+    assert row.last_fifth == 2 and row.updates == 10 and row.seeds == 2
+    assert row.move == pytest.approx(2.0)
+    per_seed = np.array([12.5, 11.5])
+    band = stats.t.ppf(0.975, 1) * per_seed.std(ddof=1) / np.sqrt(2)
+    assert row.band_95 == pytest.approx(band)
+    assert row.last_fifth_mean == pytest.approx(12.0)
+    assert row.flattened == "yes"                                  # 2 < 6.35
+
+
+def test_a_rising_curve_has_not_flattened():
+    a = curve([0, 1, 2, 3, 4, 5, 6, 7, 8, 20])
+    b = curve([0, 1, 2, 3, 4, 5, 6, 7, 8, 21])
+    row = flattening({"dhappo": [a, b]}).iloc[0]
+    assert row.move == pytest.approx(12.5) and row.flattened == "no"
+
+
+def test_one_seed_cannot_be_checked_and_missing_methods_are_skipped():
+    table = flattening({"dhappo": [curve([1, 2, 3, 4])]})
+    assert list(table.method) == ["dhappo"]
+    assert table.iloc[0].flattened == "n/a (one seed)"
+
+
+def results(dhappo_completion, others_completion, latency=1.0):
+    rows = []
+    for x in (0.3, 1.1):
+        for m in ("gm-sp", "mu-so", "lb-rbo", "happo", "dhappo"):
+            for ep in range(3):
+                rows.append({"method": m, "x": x, "episode": ep,
+                             "completion_ratio": dhappo_completion if m == "dhappo"
+                             else others_completion,
+                             "energy_efficiency_bit_per_j": 1e4, "avg_latency_s": latency})
+    return pd.DataFrame(rows)
+
+
+@pytest.mark.parametrize("ours, theirs, verdict", [(0.90, 0.80, "confirmed"),
+                                                   (0.80, 0.78, "not confirmed"),
+                                                   (0.70, 0.60, "not confirmed")])
+def test_the_task_size_claim_needs_both_parts(ours, theirs, verdict):
+    # > 75% completion at 1.1 Mbit and >= 8% over the best baseline
+    (claim,) = [c for c in sweep_claims({"fig6": results(ours, theirs)})
+                if c.claim == "Completion at 1.1 Mbit"]
+    assert claim.verdict == verdict
+    assert f"{100 * (ours / theirs - 1):+.1f}%" in claim.ours
+
+
+@pytest.mark.parametrize("latency, verdict", [(1.9, "confirmed"), (2.1, "not confirmed")])
+def test_latency_claim_is_judged_on_every_bandwidth(latency, verdict):
+    f7 = results(0.9, 0.8, latency).assign(x=lambda d: d.x * 1e7)
+    f7.loc[(f7.x < 1e7) & (f7.method == "dhappo"), "avg_latency_s"] = 0.5
+    (claim,) = [c for c in sweep_claims({"fig7": f7}) if c.claim == "Latency at every bandwidth"]
+    assert claim.verdict == verdict
