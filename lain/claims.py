@@ -181,9 +181,10 @@ def flattening(curves: dict[str, list[pd.DataFrame]],
     """The budget's flattening check (issue 5), one row per method's default-setting curves.
 
     Over the last fifth of the updates (at least two), `move` is how much the seed-mean reward
-    changes from the first to the last of them; `band` is the 95% half-width over seeds of the
-    last-fifth mean reward. The curves have flattened when |move| < band (with one seed there
-    is no band and the check cannot be made).
+    changes from the first to the last of them. The criterion compares it with the curve's 95%
+    band as drawn (the t-interval over seeds at each update), averaged over the last fifth:
+    `flattened` if |move| < band_95. `mean_band_95`, the 95% half-width over seeds of the
+    last-fifth mean, is the stricter yardstick, shown beside it. One seed has no band.
     """
     rows = []
     for m in methods:
@@ -195,12 +196,15 @@ def flattening(curves: dict[str, list[pd.DataFrame]],
         tail = np.stack([c.episode_reward.to_numpy()[:length][-n:] for c in runs])
         mean_tail = tail.mean(axis=0)
         move = float(mean_tail[-1] - mean_tail[0])
-        level, band = mean_ci(tail.mean(axis=1))
-        holds = ("n/a (one seed)" if len(runs) < 2 else
-                 "yes" if abs(move) < band else "no")
+        band = float(np.mean([mean_ci(tail[:, i])[1] for i in range(n)]))
+        level, mean_band = mean_ci(tail.mean(axis=1))
+
+        def verdict(width: float) -> str:
+            return "n/a (one seed)" if len(runs) < 2 else "yes" if abs(move) < width else "no"
         rows.append({"method": m, "seeds": len(runs), "updates": length, "last_fifth": n,
                      "last_fifth_mean": level, "move": move, "band_95": band,
-                     "flattened": holds})
+                     "flattened": verdict(band), "mean_band_95": mean_band,
+                     "within_mean_band": verdict(mean_band)})
     return pd.DataFrame(rows)
 
 

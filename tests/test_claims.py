@@ -27,16 +27,19 @@ def test_steps_to_ninety_percent_of_the_final_level():
 
 def test_flattening_by_hand():
     a = curve([0, 5, 9, 10, 10, 12, 11, 10, 12, 13])
-    b = curve([0, 4, 8, 9, 11, 10, 12, 12, 10, 13])
+    b = curve([0, 4, 8, 9, 11, 10, 12, 12, 10, 15])
     row = flattening({"happo": [a, b]}, methods=("happo",)).iloc[0]
-    # last fifth of 10 updates: updates 9-10; seed means 11 and 13 -> move 2
+    # last fifth of 10 updates: updates 9-10; seed means 11 and 14 -> move 3
     assert row.last_fifth == 2 and row.updates == 10 and row.seeds == 2
-    assert row.move == pytest.approx(2.0)
-    per_seed = np.array([12.5, 11.5])
-    band = stats.t.ppf(0.975, 1) * per_seed.std(ddof=1) / np.sqrt(2)
-    assert row.band_95 == pytest.approx(band)
-    assert row.last_fifth_mean == pytest.approx(12.0)
-    assert row.flattened == "yes"                                  # 2 < 6.35
+    assert row.move == pytest.approx(3.0)
+    t = stats.t.ppf(0.975, 1)
+    # the curve's band at updates 9 and 10: seeds (12, 10) and (13, 15), each t * 1
+    assert row.band_95 == pytest.approx(t)
+    assert row.flattened == "yes"                                  # 3 < 12.7
+    # the stricter yardstick: both seeds' last-fifth means are 12.5, so no spread at all
+    assert row.last_fifth_mean == pytest.approx(12.5)
+    assert row.mean_band_95 == pytest.approx(0.0)
+    assert row.within_mean_band == "no"
 
 
 def test_a_rising_curve_has_not_flattened():
