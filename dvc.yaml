@@ -6,15 +6,19 @@ vars:
 
 stages:
   # Validates params.yaml first: a broken file stops here with the ConfigError message, before
-  # any later stage removes its earlier outputs. Every stage depends on the resolved params.
+  # any later stage removes its earlier outputs. Then writes the resolved configuration split
+  # by reader (runs/resolved/..., lain/resolve.py); each stage depends on the files it reads,
+  # so a change reruns only what it touches.
   params:
-    cmd: python -m lain.config --profile ${profile} --out runs/params.json
+    cmd: python -m lain.resolve ${profile} runs/resolved
     deps:
       - lain/config.py
+      - lain/experiments.py
+      - lain/resolve.py
     params:
       - params.yaml:
     outs:
-      - runs/params.json:
+      - runs/resolved:
           cache: false
 
   table2:
@@ -22,14 +26,11 @@ stages:
       papermill notebooks/table2.ipynb runs/table2.ipynb -k python3 --cwd . --log-level ERROR
       -p profile ${profile} -p out figures/table2.md
     deps:
-      - runs/params.json
+      - runs/resolved/sections/scenario.json
+      - runs/resolved/sections/training.json
       - notebooks/table2.ipynb
       - lain/report.py
       - lain/config.py
-    params:
-      - scenario
-      - training
-      - profiles
     outs:
       - runs/table2.ipynb
       - figures/table2.md:
@@ -40,14 +41,11 @@ stages:
       papermill notebooks/explore.ipynb runs/explore.ipynb -k python3 --cwd . --log-level ERROR
       -p profile ${profile} -p out_dir figures
     deps:
-      - runs/params.json
+      - runs/resolved/sections/scenario.json
+      - runs/resolved/sections/baselines.json
+      - runs/resolved/sections/evaluation.json
       - notebooks/explore.ipynb
       - lain
-    params:
-      - scenario
-      - baselines
-      - evaluation
-      - profiles
     outs:
       - runs/explore.ipynb
       - figures/explore_map.pdf:
@@ -66,15 +64,12 @@ stages:
       papermill notebooks/baselines.ipynb runs/baselines.ipynb -k python3 --cwd .
       --log-level ERROR -p profile ${profile} -p out_dir figures -p results_dir results
     deps:
-      - runs/params.json
+      - runs/resolved/sections/scenario.json
+      - runs/resolved/sections/baselines.json
+      - runs/resolved/sections/evaluation.json
+      - runs/resolved/sweeps
       - notebooks/baselines.ipynb
       - lain
-    params:
-      - scenario
-      - baselines
-      - evaluation
-      - sweeps
-      - profiles
     outs:
       - runs/baselines.ipynb
       - results/baselines_fig5.csv
@@ -105,7 +100,7 @@ stages:
       -p setting ${item.setting} -p seed ${item.seed} -p progress False
       -p out_dir models/${item.method}/${item.setting}/${item.seed}
     deps:
-      - runs/params.json
+      - runs/resolved/settings/${item.setting}.json
       - notebooks/train.ipynb
       - lain/marl
       - lain/env.py
@@ -114,10 +109,6 @@ stages:
       - lain/energy.py
       - lain/auction.py
       - lain/experiments.py
-    params:
-      - scenario
-      - training
-      - profiles.${profile}
     outs:
       - runs/train/${item.method}-${item.setting}-${item.seed}.ipynb
       - models/${item.method}/${item.setting}/${item.seed}
@@ -133,7 +124,7 @@ stages:
       -p variant ${item.variant} -p every_seed True -p progress False
       -p out_dir models/fig4/${item.variant}
     deps:
-      - runs/params.json
+      - runs/resolved/variants/${item.variant}.json
       - notebooks/train.ipynb
       - lain/marl
       - lain/env.py
@@ -142,12 +133,6 @@ stages:
       - lain/energy.py
       - lain/auction.py
       - lain/experiments.py
-    params:
-      - scenario
-      - training
-      - experiments.seeds
-      - experiments.fig4.${item.variant}
-      - profiles.${profile}
     outs:
       - runs/train/fig4-${item.variant}.ipynb
       - models/fig4/${item.variant}
@@ -161,16 +146,14 @@ stages:
         --log-level ERROR -p profile ${profile} -p sweep ${item.sweep} -p setting ${item.setting}
         -p require_checkpoints True -p out results/${item.sweep}/${item.setting}.csv
       deps:
-        - runs/params.json
+        - runs/resolved/points/${key}.json
+        - runs/resolved/settings/${item.setting}.json
+        - runs/resolved/sections/baselines.json
+        - runs/resolved/sections/evaluation.json
         - notebooks/evaluate.ipynb
         - lain
         - models/happo/${item.setting}
         - models/dhappo/${item.setting}
-      params:
-        - scenario
-        - baselines
-        - evaluation
-        - profiles.${profile}
       outs:
         - runs/evaluate/${key}.ipynb
         - results/${item.sweep}/${item.setting}.csv
@@ -180,7 +163,8 @@ stages:
       papermill notebooks/fig4.ipynb runs/fig4.ipynb -k python3 --cwd . --log-level ERROR
       -p profile ${profile} -p out_dir figures
     deps:
-      - runs/params.json
+      - runs/resolved/sections/experiments.json
+      - runs/resolved/sections/training.json
       - notebooks/fig4.ipynb
       - lain/plots.py
       - lain/experiments.py
@@ -200,13 +184,11 @@ stages:
         papermill notebooks/${item}.ipynb runs/${item}.ipynb -k python3 --cwd . --log-level ERROR
         -p profile ${profile} -p results_dir results -p out_dir figures
       deps:
-        - runs/params.json
+        - runs/resolved/sweeps/${item}.json
         - notebooks/${item}.ipynb
         - lain/plots.py
         - lain/experiments.py
         - results/${item}
-      params:
-        - sweeps.${item}
       outs:
         - runs/${item}.ipynb
         - figures/${item}.pdf:
@@ -219,7 +201,8 @@ stages:
       papermill notebooks/report.ipynb runs/report.ipynb -k python3 --cwd . --log-level ERROR
       -p profile ${profile} -p results_dir results -p out figures/claims.md
     deps:
-      - runs/params.json
+      - runs/resolved/sweeps
+      - runs/resolved/sections/experiments.json
       - notebooks/report.ipynb
       - lain/claims.py
       - lain/experiments.py

@@ -28,6 +28,11 @@ def setting_name(params: Params, sweep: str, value: float) -> str:
     return "default" if float(value) == float(sw.default) else f"{sweep}_{_slug(value)}"
 
 
+def point_name(params: Params, sweep: str, value: float) -> str:
+    """One point of a sweep (an evaluate stage): `fig6-0.3`, `fig5-default`."""
+    return f"{sweep}-{setting_name(params, sweep, value).removeprefix(sweep + '_')}"
+
+
 def settings(params: Params) -> list[str]:
     """Every setting the profile's sweeps need, `default` first."""
     names = ["default"]
@@ -71,7 +76,7 @@ def write_profile(profile: str, params_path: str | Path = "params.yaml",
                   out: str | Path = "profile.yaml") -> dict:
     """profile.yaml for dvc.yaml: the profile's name and the lists its matrix stages expand."""
     params = load_params(params_path, profile=profile)
-    points = {f"{sweep}-{setting_name(params, sweep, v).removeprefix(sweep + '_')}":
+    points = {point_name(params, sweep, v):
               {"sweep": sweep, "setting": setting_name(params, sweep, v)}
               for sweep, sw in params.sweeps.items() for v in sw.values}
     content = {"profile": profile, "settings": settings(params),

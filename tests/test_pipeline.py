@@ -92,3 +92,29 @@ def test_broken_params_stop_with_config_error(smoke):
         assert _digests(smoke / "figures") == before
     finally:
         params.write_text(good)
+
+
+def _changed_stages(cwd: Path) -> set[str]:
+    import json
+    status = _dvc(cwd, "status", "--json")
+    assert status.returncode == 0, status.stderr[-2000:]
+    return set(json.loads(status.stdout or "{}"))
+
+
+def test_one_changed_sweep_value_reruns_only_what_depends_on_it(smoke):
+    params, profile = smoke / "params.yaml", smoke / "profile.yaml"
+    good, good_profile = params.read_text(), profile.read_text()
+    try:
+        assert "    sweeps.fig6.values: [1.1]\n" in good
+        params.write_text(good.replace("    sweeps.fig6.values: [1.1]\n",
+                                       "    sweeps.fig6.values: [0.9]\n"))
+        subprocess.run([sys.executable, "-m", "lain.experiments", "smoke"], cwd=smoke, check=True)
+        assert _dvc(smoke, "repro", "params").returncode == 0
+        assert _changed_stages(smoke) == {
+            "train@happo-fig6_0.9-0", "train@dhappo-fig6_0.9-0", "evaluate@fig6-0.9",
+            "fig@fig6", "baselines", "report"}
+    finally:
+        params.write_text(good)
+        profile.write_text(good_profile)
+        assert _dvc(smoke, "repro", "params").returncode == 0
+    assert _changed_stages(smoke) == set()
