@@ -459,8 +459,9 @@ def evaluate_with_bound(method: str, params, episodes: int = 8, seed: int = 0,
     df = evaluate(method, params, episodes, seed, ledger=True, **kwargs)
     env = df.attrs["env"]
     b = episode_bounds(env, pull, bandwidth)
+    # no solve times: results files must be the same bytes on every run (bench_bound times it)
     cols = ["env", "episode", "bound_tasks", "bound_bits", "bound_completion_ratio", "gap",
-            "gap_bits", "lp_vars", "lp_rows", "lp_seconds"]
+            "gap_bits", "lp_vars", "lp_rows"]
     out = df.merge(b[cols], on=["env", "episode"], how="left")
     out.attrs["env"] = env
     return out

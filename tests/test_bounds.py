@@ -185,6 +185,7 @@ def test_evaluate_with_bound_columns(params):
     assert (df.gap >= -1e-9).all() and (df.gap <= 1).all()
     np.testing.assert_allclose(df.gap, (df.bound_tasks - df.n_succeeded) / df.bound_tasks)
     assert (df.bound_completion_ratio >= df.completion_ratio - 1e-9).all()
+    assert "lp_seconds" not in df              # results are the same bytes on every run
 
 
 def test_bound_dominates_the_exhaustive_optimum(params):

@@ -32,7 +32,7 @@ def _dvc(cwd: Path, *args: str) -> subprocess.CompletedProcess:
 
 def _digests(folder: Path) -> dict[str, str]:
     return {p.name: hashlib.sha256(p.read_bytes()).hexdigest()
-            for p in sorted(folder.iterdir()) if p.suffix in (".pdf", ".png", ".md")}
+            for p in sorted(folder.iterdir()) if p.suffix in (".pdf", ".png", ".md", ".csv")}
 
 
 @pytest.fixture(scope="module")
@@ -73,11 +73,12 @@ def test_second_run_is_a_no_op(smoke):
     assert again.returncode == 0 and "Running stage" not in again.stdout, again.stdout
 
 
-def test_figures_are_byte_identical_when_rebuilt(smoke):
-    before = _digests(smoke / "figures")
-    run = _dvc(smoke, "repro", "--force", "explore", "baselines")
+def test_figures_and_results_are_byte_identical_when_rebuilt(smoke):
+    before = _digests(smoke / "figures"), _digests(smoke / "results" / "fig6")
+    run = _dvc(smoke, "repro", "--single-item", "--force", "explore", "baselines",
+               "evaluate@fig6-1.1")
     assert run.returncode == 0, run.stderr[-2000:]
-    assert _digests(smoke / "figures") == before
+    assert (_digests(smoke / "figures"), _digests(smoke / "results" / "fig6")) == before
 
 
 def test_broken_params_stop_with_config_error(smoke):
