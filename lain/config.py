@@ -388,33 +388,21 @@ def project_root(start: str | Path | None = None) -> Path:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """`python -m lain.config [--profile P] [--out resolved.json]`: validate params.yaml.
-
-    The pipeline's first stage: a broken params.yaml stops `dvc repro` here, with the
-    ConfigError message, before any stage deletes its earlier outputs."""
+    """`python -m lain.config [--params FILE] [--profile P]`: validate params.yaml, printing
+    the ConfigError message on failure (the pipeline's first stage is lain.resolve, which
+    validates the same way and then writes the resolved configuration)."""
     import argparse
-    import json
     import sys
 
     ap = argparse.ArgumentParser(prog="python -m lain.config")
     ap.add_argument("--params", default="params.yaml")
     ap.add_argument("--profile", default=None)
-    ap.add_argument("--out", default=None, help="write the resolved params as JSON")
     args = ap.parse_args(argv)
     try:
-        params = load_params(args.params, profile=args.profile)
+        load_params(args.params, profile=args.profile)
     except ConfigError as exc:
         print(f"ConfigError: {exc}", file=sys.stderr)
         return 1
-    if args.out:
-        out = Path(args.out)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        tmp = out.with_suffix(out.suffix + ".tmp")
-        # The profile is already applied: leave the profiles out, so that editing another
-        # profile does not invalidate every stage downstream of this file.
-        resolved = params.model_dump(mode="json", exclude={"profiles"})
-        tmp.write_text(json.dumps(resolved, indent=1, sort_keys=True))
-        tmp.replace(out)
     return 0
 
 

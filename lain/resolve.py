@@ -23,8 +23,7 @@ import sys
 from pathlib import Path
 
 from lain.config import ConfigError, Params, load_params
-from lain.experiments import (point_name, setting_name, setting_params, settings,
-                              variant_params)
+from lain.experiments import points, setting_params, settings, variant_params
 
 SECTIONS = ("scenario", "training", "baselines", "evaluation", "experiments")
 
@@ -47,11 +46,7 @@ def resolved_files(params: Params) -> dict[str, str]:
         p = variant_params(params, variant).model_dump(mode="json")
         files[f"variants/{variant}.json"] = _dump(
             {"scenario": p["scenario"], "training": p["training"], "seeds": seeds})
-    for sweep, sw in params.sweeps.items():
-        for v in sw.values:
-            files[f"points/{point_name(params, sweep, v)}.json"] = _dump(
-                {"sweep": sweep, "setting": setting_name(params, sweep, v), "x": float(v),
-                 "key": sw.key})
+    files.update({f"points/{name}.json": _dump(point) for name, point in points(params).items()})
     return files
 
 
