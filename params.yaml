@@ -1,30 +1,33 @@
 # Every number of the project. Read only through lain.config.load_params (pydantic, validated).
-# "Table II" = the paper's Table II; "SPEC" = ../shared/SPEC.md; "free" = a parameter the paper
-# leaves open, calibrated on the heuristic baselines only (README, "Calibration").
+# "Table II" = the paper's Table II; "model.md §N" = section N of docs/model.md (the modelling
+# decisions and their reasons); "free" = a parameter the paper leaves open, calibrated on the
+# heuristic baselines only (`python -m lain.calibrate`; README, "Calibration").
 
 scenario:
-  region_m: 1000.0            # SPEC 1: 1000 m x 1000 m
+  region_m: 1000.0            # model.md §1: 1000 m x 1000 m
   uav_altitude_m: 30.0        # Table II: H
   n_uavs: 6                   # Sec. V: six UAVs (Fig. 5 sweeps 2..10)
   slots: 100                  # Sec. V: T = 100
   slot_s: 1.0                 # free (tau): 1 s keeps latency in the paper's 1.5-2.3 s range
-  epoch_slots: 25             # SPEC 1: auction every 25 slots
+  epoch_slots: 25             # model.md §1: auction every 25 slots
   k_pull: 30                  # free: tasks a UAV takes from its area per slot; large enough that
-                              # compute and bandwidth bind, not dispatch (SPEC 11 prototype notes)
+                              # compute and bandwidth bind, not dispatch (model.md §11 prototype notes)
   uav_range_m: 300.0          # free: UAV-to-UAV offloading range (single hop)
   assigner: vcg               # vcg | paper-greedy | nearest | gm-sp | mu-so | lb-rbo
   # Task areas (Eq. 1): centres spread so that distances to the TBSs and the ABS differ.
-  # backlog = N_m tasks at t = 0 (free); arrival_rate = lambda_m Poisson arrivals per slot (free).
+  # backlog = N_m tasks at t = 0 (free); arrival_rate = lambda_m Poisson arrivals per slot (free:
+  # 18 (4 x 18 x 0.225 Gcycles = 16.2 GHz offered against 22 GHz of CPUs) is the load at which the
+  # all-local policy still completes >= 40%; at 14 every sensible policy tied (README, "Calibration")
   areas:
-    - {x: 220.0, y: 260.0, radius: 100.0, backlog: 20, arrival_rate: 14.0}
-    - {x: 820.0, y: 200.0, radius: 100.0, backlog: 20, arrival_rate: 14.0}
-    - {x: 700.0, y: 800.0, radius: 100.0, backlog: 20, arrival_rate: 14.0}
-    - {x: 200.0, y: 760.0, radius: 100.0, backlog: 20, arrival_rate: 14.0}
-  # Two ground stations (SPEC 1: antenna height 25 m); positions free.
+    - {x: 220.0, y: 260.0, radius: 100.0, backlog: 20, arrival_rate: 18.0}
+    - {x: 820.0, y: 200.0, radius: 100.0, backlog: 20, arrival_rate: 18.0}
+    - {x: 700.0, y: 800.0, radius: 100.0, backlog: 20, arrival_rate: 18.0}
+    - {x: 200.0, y: 760.0, radius: 100.0, backlog: 20, arrival_rate: 18.0}
+  # Two ground stations (model.md §1: antenna height 25 m); positions free.
   tbs:
     - {x: 300.0, y: 300.0, height: 25.0}
     - {x: 650.0, y: 750.0, height: 25.0}
-  abs: {x: 500.0, y: 500.0, altitude: 300.0}   # SPEC 1: over the region centre, 300 m (free)
+  abs: {x: 500.0, y: 500.0, altitude: 300.0}   # model.md §1: over the region centre, 300 m (free)
   task:
     size_mean_mbit: 0.75      # Table II: d ~ U[0.5, 1.0] Mbit (Fig. 6 sweeps the mean 0.3..1.1)
     size_rel_halfwidth: 0.3333333333333333   # U[mean (1 - h), mean (1 + h)]: h = 1/3 gives [0.5, 1.0]
@@ -41,15 +44,16 @@ scenario:
   channel:
     carrier_hz: 2.4e9         # Table II: f_c
     bandwidth_hz: 1.0e7       # Table II: B = 10 MHz per receiving node (Fig. 7 sweeps 2..18 MHz)
-    noise_dbm: -114.0         # Table II: N_G
-    tx_power_w: 0.5           # free: P_u, literature range 0.1..1 W (SPEC 4)
-    g0_db: -50.0              # SPEC 4: G0 = -50 dB at 1 m
-    los_a: 9.61               # SPEC 4: urban Al-Hourani constants
+    noise_dbm: -114.0         # Table II: N_G, a fixed power as the paper gives it (not N_0 B): a wider
+                              # band raises the rate linearly, which flatters wide bands in Fig. 7
+    tx_power_w: 0.5           # free: P_u, literature range 0.1..1 W (model.md §4)
+    g0_db: -50.0              # model.md §4: G0 = -50 dB at 1 m
+    los_a: 9.61               # model.md §4: urban Al-Hourani constants
     los_b: 0.16
     zeta_los_db: 1.0
     zeta_nlos_db: 20.0
   flight:
-    mass_kg: 2.0              # SPEC 5: gives p_hov = 35.0 W (Table II's P_fly)
+    mass_kg: 2.0              # model.md §5: gives p_hov = 35.0 W (Table II's P_fly)
     gravity: 9.81
     propeller_radius_m: 0.2
     n_propellers: 4
@@ -60,7 +64,7 @@ scenario:
   reward:
     alpha: 1.0                # Eq. 38: weight of processing + offloading energy (per J); paper silent
     gamma: 1.0                # Eq. 38: reward per task that will succeed; paper silent
-  assignment:                 # large timescale (Sec. IV-A/B, Alg. 1-2, SPEC 8), run inside the env
+  assignment:                 # large timescale (Sec. IV-A/B, Alg. 1-2, model.md §8), run inside the env
     gamma1: 0.001             # paper silent: weight of estimated energy E~ (J); a cost: U = g2 S~ - g1 E~
     gamma2: 1.0               # paper silent: weight of estimated successful tasks S~
     beta: 1.0                 # Eq. 33 bid scale; any beta > 0 gives the same assignment
@@ -69,11 +73,15 @@ scenario:
     mu_so_w_urgency: 0.5      #   equal weights, the paper gives none
 
 baselines:                    # set once from the paper's wording (Sec. V), never tuned on learners
-  mu_so:
-    size_threshold_mbit: 0.75 # static rule: tasks above the mean Table II size are offloaded ...
-    tbs_distance_m: 300.0     # ... to the nearest TBS if it is this close, else to the ABS
+  mu_so:                      # static rule: tasks above the scenario's mean size (the paper's
+                              # relative "computation-intensive"; it follows Fig. 6's size sweep)
+    tbs_distance_m: 300.0     # are offloaded to the nearest TBS if it is this close, else the ABS
+  random_mix:                 # sanity yardstick, not a method: local with probability p, else uniform
+                              # over the allowed remote destinations; p = the candidate with the best
+                              # completion on the validation episodes of the same setting
+    p_local: [0.0, 0.15, 0.3, 0.45, 0.6, 0.75, 0.9]
 
-training:                     # HAPPO / D-HAPPO (SPEC 10); HARL's HAPPO defaults where the paper is silent
+training:                     # HAPPO / D-HAPPO (model.md §10); HARL's HAPPO defaults where the paper is silent
   n_envs: 16                  # episodes collected in parallel (BatchedEnv, no subprocesses); one update
                               # = one whole episode of each: n_envs * scenario.slots env-steps (HARL's
                               # n_rollout_threads x episode_length, here 16 x 100)
@@ -90,13 +98,13 @@ training:                     # HAPPO / D-HAPPO (SPEC 10); HARL's HAPPO defaults
   gae_lambda: 0.95            # HARL default
   entropy_coef: 0.01          # HARL default; times the entropy of an agent's joint action (sum over its
                               # active task slots), as its log-prob is the sum over those slots
-  actor_lr: 5.0e-4            # SPEC 10: Fig. 4b's best (Table II's 1e-4 is the grid's low end)
+  actor_lr: 5.0e-4            # model.md §10: Fig. 4b's best (Table II's 1e-4 is the grid's low end)
   critic_lr: 5.0e-4           # HARL default
-  hidden: 128                 # SPEC 10
-  activation: tanh            # SPEC 10
-  latent_dim: 32              # SPEC 10
-  diffusion_steps: 5          # SPEC 10: K
-  diffusion_loss_weight: 0.01 # SPEC 10: small auxiliary weight (0 allowed) of L_diff (Eq. 40), whose target
+  hidden: 128                 # model.md §10
+  activation: tanh            # model.md §10
+  latent_dim: 32              # model.md §10
+  diffusion_steps: 5          # model.md §10: K
+  diffusion_loss_weight: 0.01 # model.md §10: small auxiliary weight (0 allowed) of L_diff (Eq. 40), whose target
                               # is the latent the action was decoded from, weighted by positive advantage
   max_grad_norm: 10.0         # HARL default
   huber_delta: 10.0           # HARL default (Huber value loss, clipped: use_clipped_value_loss)
@@ -110,10 +118,12 @@ training:                     # HAPPO / D-HAPPO (SPEC 10); HARL's HAPPO defaults
   device: cpu                 # cpu | cuda | auto (cuda without CUDA is an error; auto falls back to cpu)
 
 evaluation:
-  seed: 1000                  # evaluation episodes are drawn from this seed: the same for every method
+  seed: 1000                  # test episodes (Figs. 5-7) are drawn from this seed: the same for every method
+  validation_seed: 2000       # validation episodes: every choice (random-mix's p, training settings) is
+                              # made on these, never on the test episodes
   episodes: 16                # episodes per (method, setting); 95% intervals over them
 
-sweeps:                       # Figs. 5-7 (SPEC 11)
+sweeps:                       # Figs. 5-7 (model.md §11)
   fig5: {key: scenario.n_uavs, label: "Number of UAVs", values: [2, 4, 6, 8, 10], default: 6}
   fig6: {key: scenario.task.size_mean_mbit, label: "Mean task size (Mbit)",
          values: [0.3, 0.5, 0.7, 0.9, 1.1], default: 0.75}
@@ -126,7 +136,7 @@ experiments:                  # what the pipeline trains (lain/experiments.py)
                               # and one thread each; results equal sequential training)
   fig4_variants: [act_relu, act_sigmoid, act_selu, act_leaky_relu, lr_1e-4, lr_1e-3, lr_5e-3,
                   hid_64, hid_256, hid_512, hid_1024, lat_8, lat_16, lat_64, lat_128]
-  fig4:                       # Fig. 4: D-HAPPO on the default setting, one change each (SPEC 11)
+  fig4:                       # Fig. 4: D-HAPPO on the default setting, one change each (model.md §11)
     act_relu: {panel: activation, overrides: {training.activation: relu}}
     act_sigmoid: {panel: activation, overrides: {training.activation: sigmoid}}
     act_selu: {panel: activation, overrides: {training.activation: selu}}

@@ -283,9 +283,10 @@ def estimate(fly_dist_m, speed, p_fly_w, now_s, task_bits, task_arrival_s, task_
     For each task, the cheapest execution (line 12: local vs each candidate, Eq. 17 vs Eq. 24);
     it counts as a success (line 15) if, started when both the UAV and the task are there,
     it completes by its deadline: max(now + T_fly, arrival) + wait + upload + service.
-    Returns S~ (E, U, M) weighted success counts, E~ (E, U, M) = E_fly + sum of the chosen
-    executions' energy over the successful tasks (lines 17-18), and the mean execution time
-    of one successful task (E, U, M), used for the capacity of a UAV.
+    Returns S~ (E, U, M) weighted success counts, E~ (E, U, M) = E_fly + the sum of the chosen
+    executions' energy over all the area's tasks (lines 17-18: line 18 sums E_{u,i} over every
+    task of N_m, not only those that meet their deadline), and the mean execution time of one
+    successful task (E, U, M), used for the capacity of a UAV.
     """
     t_fly = fly_dist_m / speed                                            # line 2
     e_fly = p_fly_w * t_fly                                               # line 3
@@ -308,14 +309,14 @@ def estimate(fly_dist_m, speed, p_fly_w, now_s, task_bits, task_arrival_s, task_
     ok = (begin + x <= task_deadline_s[:, None]) & (task_weight[:, None] > 0)   # line 13
     w = np.where(ok, task_weight[:, None], 0.0)
     s_est = w.sum(axis=-1)                                                # line 15-17
-    e_est = e_fly + (w * e_task[:, None]).sum(axis=-1)                    # line 18
+    e_est = e_fly + (task_weight * e_task).sum(axis=-1)[:, None]          # line 18
     service = np.where(go_local, x_local, x_off)[:, None]                 # (E, 1, M, n)
     mean_x = (w * service).sum(axis=-1) / np.maximum(s_est, 1e-12)
     return s_est, e_est, mean_x
 
 
 def place_values(s_est, e_est, mean_x, e_fly, stay_s, n_places, gamma1, gamma2, beta):
-    """Bids b = beta (gamma2 S~ - gamma1 E~) for every place k of every area (SPEC 8).
+    """Bids b = beta (gamma2 S~ - gamma1 E~) for every place k of every area (model.md §8).
 
     The (k+1)-th UAV in an area adds the tasks the first k could not complete: each UAV
     completes at most `cap = stay_s / mean_x` tasks while it serves the area this epoch, so
@@ -335,7 +336,7 @@ def place_values(s_est, e_est, mean_x, e_fly, stay_s, n_places, gamma1, gamma2, 
 
 
 def auction_values(env) -> np.ndarray:
-    """Per env, the (U, M, places) bid values of Alg. 1 + SPEC 8 at the env's current state."""
+    """Per env, the (U, M, places) bid values of Alg. 1 + model.md §8 at the env's current state."""
     sc, w = env.scenario, env.world
     asg, ch, f = sc.assignment, sc.channel, sc.flight
     E, U, M = env.n_envs, env.n_agents, env.n_areas

@@ -1,4 +1,4 @@
-"""Rule-based methods (paper Sec. V, SPEC 9) and sanity policies.
+"""Rule-based methods (paper Sec. V, model.md §9) and sanity policies.
 
 A method is a pair (assigner, offloader). An assigner maps the env to a target area per
 (env, UAV); an offloader maps (env, step) to actions (E, U, k_pull). Baselines may read the
@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
+import pandas as pd
 
 from lain.auction import vcg_assignment
 from lain.config import Params, Scenario
@@ -50,6 +51,37 @@ class RandomMasked:
         return score.argmax(axis=-1)
 
 
+class RandomMix:
+    """A state-independent yardstick, not a method: each task runs locally with probability
+    p_local, else at a destination drawn uniformly from its allowed remote ones (seeded)."""
+
+    def __init__(self, p_local: float, seed: int = 0):
+        self.p_local = float(p_local)
+        self.rng = np.random.default_rng(seed)
+
+    def __call__(self, env: BatchedEnv, step: Step) -> np.ndarray:
+        remote = step.action_mask[..., 1:]
+        pick = 1 + (self.rng.random(remote.shape) * remote).argmax(axis=-1)
+        go = (self.rng.random(step.active.shape) >= self.p_local) & remote.any(axis=-1)
+        return np.where(step.active & go, pick, 0)
+
+
+def best_mix_p(params: Params, episodes: int | None = None) -> tuple[float, pd.DataFrame]:
+    """random-mix's p_local: the candidate of `baselines.random_mix.p_local` with the highest
+    mean completion on the validation episodes (`evaluation.validation_seed`, never the test
+    seed). Returns (p, one row per candidate)."""
+    from lain.evaluate import run
+    ev = params.evaluation
+    rows = []
+    for p in params.baselines.random_mix.p_local:
+        env = BatchedEnv(params.scenario, n_envs=episodes or ev.episodes,
+                         seed=ev.validation_seed, assigner="vcg")
+        m = run(env, RandomMix(p, ev.validation_seed))
+        rows.append({"p_local": p, "completion_ratio": m.completion_ratio.mean()})
+    table = pd.DataFrame(rows)
+    return float(table.p_local[table.completion_ratio.idxmax()]), table
+
+
 def _match(env: BatchedEnv, values: np.ndarray, places: int) -> np.ndarray:
     """Welfare-maximising matching per env; a UAV left unassigned keeps its current area."""
     out = np.stack([vcg_assignment(values[e], places) for e in range(env.n_envs)])
@@ -79,7 +111,9 @@ def mu_so_assigner(env: BatchedEnv) -> np.ndarray:
 @dataclass(frozen=True)
 class MuSoOffloader:
     """Static rule: a task larger than the threshold goes to the nearest TBS if that is within
-    `tbs_distance_m`, else to the ABS; smaller tasks run locally. Blind to queues and channels."""
+    `tbs_distance_m`, else to the ABS; smaller tasks run locally. Blind to queues and channels.
+    The paper's wording is relative ("computation-intensive tasks"): make_method sets the
+    threshold to the scenario's mean task size, so it follows Fig. 6's size sweep."""
     size_threshold_bits: float
     tbs_distance_m: float
 
@@ -111,7 +145,7 @@ def lb_rbo_offloader(env: BatchedEnv, step: Step) -> np.ndarray:
     """Each UAV sends its tasks one by one to the allowed node with the least expected
     completion time: the node's backlog at the slot start, plus this UAV's own earlier choices
     in the slot, plus the upload (its own uploads to that node share the bandwidth) and service.
-    It cannot see the other UAVs' choices in the same slot (SPEC 9)."""
+    It cannot see the other UAVs' choices in the same slot (model.md §9)."""
     v = env.slot_view()
     sc = env.scenario
     E, U, K, D = env.n_envs, env.n_agents, env.k_pull, env.n_dest
@@ -145,16 +179,17 @@ def coord_greedy(env: BatchedEnv, step: Step) -> np.ndarray:
     decentralised agent does. Deterministic (no randomness).
 
     Order: the slot's tasks are decided one at a time in (UAV index, task slot) order, the env's
-    FIFO order at every node (lain/env.py `_fifo`), so each decision joins the end of its node's
-    queue. For each task, the allowed destination that meets the deadline with the earliest
-    finish wins (ties within 1 ns: least energy); a task no destination can finish in time runs
-    "local", where it is dropped as late without using bandwidth. Counted per (env, node) over
-    the slot's earlier choices: W at the slot start, the service and upload time already added,
-    and the number n of uploads it receives. With n uploads each gets B / n, so a queue's task j
-    finishes at t0 + W + n PU_j + PC_j (PU_j, PC_j: prefix sums of full-band upload d / (B se)
-    and service c d / f); an upload is admitted only if it and every task already admitted on
-    that node still meet their deadlines with n + 1 (a per-node cap on n). These estimates are
-    the env's own formulas, so what coord-greedy admits the env admits (up to float round-off).
+    FIFO order at every node (lain/env.py `_admit`), so each decision joins the end of its
+    node's queue. For each task, the allowed destination that meets the deadline with the
+    earliest finish wins (ties within 1 ns: least energy); a task no destination can finish in
+    time runs "local", where it is dropped as late without using bandwidth. Counted per
+    (env, node) over the slot's earlier choices: W at the slot start, the compute time already
+    added, and the number n of uploads it receives. With n uploads each gets B / n, so task j
+    finishes at t0 + n u_j + W + SC_j (u_j: full-band upload d / (B se); SC_j: the compute
+    c d / f of the tasks before it and its own, Eq. 19-20); an upload is admitted only if it
+    and every upload already admitted on that node still meet their deadlines with n + 1 (a
+    per-node cap on n). These are the env's own formulas and admission rule, so what
+    coord-greedy admits the env admits (up to float round-off).
     """
     v = env.slot_view()
     sc = env.scenario
@@ -162,7 +197,7 @@ def coord_greedy(env: BatchedEnv, step: Step) -> np.ndarray:
     t0, band, cpb, p_tx = v.now_s, sc.channel.bandwidth_hz, sc.task.cycles_per_bit, \
         sc.channel.tx_power_w
     w0 = v.work_s
-    up_sum, svc_sum = np.zeros((E, N)), np.zeros((E, N))
+    svc_sum = np.zeros((E, N))
     n_up, n_cap = np.zeros((E, N)), np.full((E, N), np.inf)
     out = np.zeros((E, U, K), np.int64)
     ei = np.arange(E)
@@ -180,7 +215,7 @@ def coord_greedy(env: BatchedEnv, step: Step) -> np.ndarray:
             up = np.where(remote, bits / (band * se), 0.0)       # full-band upload time
             svc = bits * cpb / hz
             n_new = n_up[:, nodes] + remote
-            finish = t0 + w0[:, nodes] + n_new * (up_sum[:, nodes] + up) + svc_sum[:, nodes] + svc
+            finish = t0 + w0[:, nodes] + n_new * up + svc_sum[:, nodes] + svc
             ok = avail & (finish <= dl - eps) & (n_new <= n_cap[:, nodes])
             f = np.where(ok, finish, np.inf)
             tie = ok & (f <= f.min(axis=1, keepdims=True) + 1e-9)
@@ -190,10 +225,9 @@ def coord_greedy(env: BatchedEnv, step: Step) -> np.ndarray:
             out[:, u, j] = np.where(adm, choice, 0)
             e, c = ei[adm], choice[adm]
             n = nodes[c]
-            up_sum[e, n] += up[e, c]
             svc_sum[e, n] += svc[e, c]
             n_up[e, n] += remote[c]
-            pu = up_sum[e, n]
+            pu = up[e, c]                                        # its own full-band upload
             room = dl[e, 0] - t0 - w0[e, n] - svc_sum[e, n] - eps
             lim = np.floor(np.divide(room, pu, out=np.full_like(pu, np.inf), where=pu > 0))
             n_cap[e, n] = np.minimum(n_cap[e, n], lim)
@@ -204,7 +238,7 @@ def coord_greedy(env: BatchedEnv, step: Step) -> np.ndarray:
 SANITY = {"all-local": all_local, "all-tbs": all_nearest_tbs, "all-abs": all_abs}
 ASSIGNERS = {"gm-sp": nearest_area, "mu-so": mu_so_assigner, "lb-rbo": lb_rbo_assigner}
 METHODS = ("gm-sp", "mu-so", "lb-rbo", "vcg+lb-rbo", "all-local", "all-tbs", "all-abs",
-           "random", "coord-greedy", "happo", "dhappo")
+           "random", "random-mix", "coord-greedy", "happo", "dhappo")
 
 
 def make_method(name: str, params: Params, seed: int = 0) -> tuple[object, Offloader | None]:
@@ -214,7 +248,8 @@ def make_method(name: str, params: Params, seed: int = 0) -> tuple[object, Offlo
     if name == "gm-sp":
         return "gm-sp", all_local
     if name == "mu-so":
-        return "mu-so", MuSoOffloader(b.mu_so.size_threshold_mbit * 1e6, b.mu_so.tbs_distance_m)
+        return "mu-so", MuSoOffloader(params.scenario.task.size_mean_mbit * 1e6,
+                                      b.mu_so.tbs_distance_m)
     if name == "lb-rbo":
         return "lb-rbo", lb_rbo_offloader
     if name == "vcg+lb-rbo":
@@ -223,6 +258,8 @@ def make_method(name: str, params: Params, seed: int = 0) -> tuple[object, Offlo
         return "vcg", SANITY[name]
     if name == "random":
         return "vcg", RandomMasked(seed)
+    if name == "random-mix":                    # p chosen on validation episodes of this setting
+        return "vcg", RandomMix(best_mix_p(params)[0], seed)
     if name == "coord-greedy":                  # centralised reference, not a competitor
         return "vcg", coord_greedy
     if name in ("happo", "dhappo"):

@@ -34,32 +34,35 @@ Which tasks are dispatched when: two variants (`pull=`)
 The relaxation
 --------------
 Nodes are grouped: the nodes of one speed f_g without upload terms are pooled (n_g of them: the
-UAV CPUs; the TBSs; the ABS); p_{ig} = c d_i / f_g is task i's service time there; u_{ig} >= 0
-a lower bound on its upload time there (0 unless bandwidth=True, below). Time is cut at every
-release and deadline, 0 = t_0 < t_1 < ... (intervals I_k = [t_k, t_{k+1}), length L_k).
-Variables v_{igk} >= 0: the fraction of task i done on group g during I_k, defined for I_k
-inside [r_i, D_i] and only for groups with p_{ig} + u_{ig} <= D_i - r_i. Maximise sum v
-(tasks) or sum d_i v (bits) subject to
+UAV CPUs; the TBSs; the ABS); p_{ig} = c d_i / f_g is task i's compute time there; u_{ig} >= 0
+a lower bound on its upload time there (0 unless bandwidth=True, below), which moves its
+compute deadline to D_{ig} = D_i - u_{ig}. Time is cut at every release and compute deadline,
+0 = t_0 < t_1 < ... (intervals I_k = [t_k, t_{k+1}), length L_k). Variables v_{igk} >= 0: the
+fraction of task i computed on group g during I_k, defined for I_k inside [r_i, D_{ig}] and
+only for groups with p_{ig} + u_{ig} <= D_i - r_i. Maximise sum v (tasks) or sum d_i v (bits)
+subject to
 
   (task)      sum_{g,k} v_{igk} <= 1                      (<= sum_s y_{i,s} for pull="any")
-  (node)      sum_i (p_{ig} + u_{ig}) v_{igk} <= n_g L_k  for every group g and interval k
-  (bounds)    0 <= v_{igk} <= min(1, L_k / (p_{ig} + u_{ig}))
+  (node)      sum_i p_{ig} v_{igk} <= n_g L_k             for every group g and interval k
+  (bounds)    0 <= v_{igk} <= min(1, L_k / p_{ig})
   (dispatch)  pull="any" only, as above.
 
 Why every feasible schedule satisfies it (validity)
 ---------------------------------------------------
-In the env a task dispatched at slot s to node n gets t_cp = s tau + W_n + busy_i, with
-busy_i = upload + c d_i / f_n >= p_{in} + u_{in}, and it succeeds iff t_cp <= D_i. Admission
-adds busy_i to W_n: node n is busy on [t_cp - busy_i, t_cp]; as W_n only decreases with time
-(by tau per slot, floored at 0), the busy intervals of the tasks admitted on one node are
-disjoint, and each starts no earlier than its dispatch time s tau >= r_i (fifo: = r_i; any: s
-is an allowed slot). A late task occupies nothing. Given any policy's run, set, for each
-succeeded task i on node n (group g), v_{igk} = |[t_cp - busy_i, t_cp] cap I_k| / busy_i, and 0
-for the other groups and for late or never dispatched tasks. Then
-  - sum_{g,k} v_{igk} = 1 for a succeeded task, 0 else, and v is 0 outside [r_i, D_i];
-  - (p + u) v_{igk} <= |busy interval cap I_k|, the busy intervals on one node are disjoint, so
-    the (node) row of g and k is <= sum_{n in g} L_k = n_g L_k;
-  - v_{igk} (p + u) <= L_k, v <= 1, and a task with p + u > D_i - r_i cannot succeed in g;
+In the env (Eq. 19-20) a task dispatched at slot s to node n gets t_cp = s tau + up_i + W_i +
+p_{in}, W_i the node's compute queue when its turn comes and up_i >= u_{in} its upload at its
+share, and it succeeds iff t_cp <= D_i. Admission adds p_{in} to W_n: in the node's work
+timeline the task is computed on c_i = [s tau + W_i, s tau + W_i + p_{in}]. As W_n only
+decreases with time (by tau per slot, floored at 0) and each admitted task starts where the
+one before it ended, the intervals c_i of one node are disjoint; each starts no earlier than
+its dispatch time s tau >= r_i (fifo: = r_i; any: s is an allowed slot) and ends at
+t_cp - up_i <= D_i - u_{in}. A late task occupies nothing. Given any policy's run, set, for
+each succeeded task i on node n (group g), v_{igk} = |c_i cap I_k| / p_{in}, and 0 for the
+other groups and for late or never dispatched tasks. Then
+  - sum_{g,k} v_{igk} = 1 for a succeeded task, 0 else, and v is 0 outside [r_i, D_{ig}];
+  - p v_{igk} = |c_i cap I_k|, the c_i on one node are disjoint, so the (node) row of g and k
+    is <= sum_{n in g} L_k = n_g L_k;
+  - v_{igk} p <= L_k, v <= 1, and a task with p + u > D_i - r_i cannot succeed in g;
   - (any) a succeeded task was dispatched once, at an allowed slot, within the capacity: y is
     the indicator of its dispatch slot.
 So the policy's (count, bits) is the objective of a feasible point, and the LP optimum bounds
@@ -72,33 +75,20 @@ group loses nothing: a pooled point splits evenly over the group's nodes into a 
 Tasks completing after the last slot count (t_cp is known at dispatch): the breakpoints reach
 the last deadline.
 
-bandwidth=True (tighter under heavy load, several times slower)
----------------------------------------------------------------
-- Upload terms to the TBSs and the ABS: u_{in} = d_i / (B se_max(m_i, n)), se_max the best
-  spectral efficiency from any point of area m_i's disc (`station_se_max`): the dispatching
-  UAV is inside the task's area, and the real upload d_i n_up / (B se) >= u_{in}. A node with
-  upload terms forms its own group. Uploads to other UAVs get no term (two UAVs can be ~1 m
-  apart).
-- Sharing (pull="fifo" only: needs the dispatch slot): the X tasks dispatched at slot s to
-  station n that succeed each get at most B / X (n_up >= X: late ones hold their share too), so
-  their busy time is >= sum_j (p_j + X u_j) = sum_j p_j + Y + (X - 1) sum_j u_j >=
-  sum_j p_j + Y + u_min X (X - 1), with Y = sum_j u_j. In the LP: X_c >= sum v, Y_c >= sum u v
-  over the tasks of (n, s); the (node) rows count the service p v plus upload occupancy
-  variables o_{ck} >= 0 in the intervals from s tau to the last deadline of those tasks, with
-  sum_k o_{ck} >= Y_c + u_min (2 q X_c - q (q + 1)) for q = 0, 1, ... (the chords of the convex
-  X (X - 1) between consecutive integers: below it at every integer X). Validity: split each
-  real busy interval's overlap with I_k in the ratio p : (busy - p); the first part is p v, the
-  second summed over the tasks of (n, s) is o_{ck}.
+bandwidth=True (tighter when uploads are long)
+----------------------------------------------
+Upload terms to the TBSs and the ABS: u_{in} = d_i / (B se_max(m_i, n)), se_max the best
+spectral efficiency from any point of area m_i's disc (`station_se_max`): the dispatching UAV
+is inside the task's area, and the real upload d_i n_up / (B se) >= u_{in}. A node with upload
+terms forms its own group. Uploads to other UAVs get no term (two UAVs can be ~1 m apart). The
+sharing of the band (n_up > 1) is not modelled: it would make a task's compute deadline depend
+on how many others succeed, which is not linear.
 
 Not modelled (each only loosens the bound): the UAV-to-UAV range (the LP lets any UAV's CPU
-serve any area), uploads to UAVs, non-preemption (a task runs on one node in one piece) and
-integrality. On the default scenario the CPUs are far from binding in the aggregate, so the
-bound equals the number of tasks the FIFO pull hands out: it measures what the assignment
-allows, and the gap is what the offloading decision loses.
+serve any area), uploads to UAVs, bandwidth sharing, non-preemption (a task runs on one node in
+one piece) and integrality.
 
-Size and time on a default episode (U = 6, M = 4, 100 slots, 5,685 tasks, seed 1000, 2 shared
-CPU cores): fifo 40,647 variables, 5,769 rows, 81k nonzeros, 0.7 s; any 54,173 / 12,079 / 122k,
-1.4 s; fifo + bandwidth 55,996 / 16,132 / 249k, ~6 s (`python -m lain.bench bound`).
+Size and time on a default episode: `python -m lain.bench bound` (the README's benchmarks).
 """
 from __future__ import annotations
 
@@ -194,16 +184,14 @@ def _ranges(lo, hi):
 
 
 def completion_lp(release_s, deadline_s, cycles, node_hz, size_bits=None, *, upload_s=None,
-                  share_bandwidth: bool = False, area=None, capacity=None,
-                  slot_s: float | None = None) -> LPBound:
+                  area=None, capacity=None, slot_s: float | None = None) -> LPBound:
     """The LP of the module docstring on plain arrays.
 
     release_s: (n,) earliest start of each task (pull="fifo": its dispatch time; with
       `capacity`: its arrival time). deadline_s, cycles (c d), size_bits: (n,). node_hz: (N,)
       the speed of every node (identical speeds without upload terms are pooled).
-    upload_s: (n, N) optional lower bound on each task's full-bandwidth upload time to each
-      node (0 where none is known). share_bandwidth: tasks with the same release (= dispatch
-      slot) sent to one node with upload terms share its bandwidth (needs release = dispatch).
+    upload_s: (n, N) optional lower bound on each task's upload time to each node (0 where
+      none is known): its compute there must end that much before its deadline.
     With `capacity` ((T, M), tasks per slot and area), `area` ((n,)) and `slot_s`, dispatch is
       a variable (pull="any").
     """
@@ -214,8 +202,6 @@ def completion_lp(release_s, deadline_s, cycles, node_hz, size_bits=None, *, upl
     bits = np.ones(n) if size_bits is None else np.asarray(size_bits, float)
     node_hz = np.asarray(node_hz, float)
     up = np.zeros((n, node_hz.size)) if upload_s is None else np.asarray(upload_s, float)
-    if share_bandwidth and capacity is not None:
-        raise ValueError("completion_lp: share_bandwidth needs fixed dispatch slots (no capacity)")
     t_start = time.perf_counter()
     # Groups: identical nodes without upload terms pooled; a node with upload terms alone.
     has_up = (up > 0).any(axis=0)
@@ -225,8 +211,7 @@ def completion_lp(release_s, deadline_s, cycles, node_hz, size_bits=None, *, upl
     g_cnt = np.concatenate([pool_n, np.ones(single.size)])
     G = g_hz.size
     u = np.concatenate([np.zeros((n, pool_hz.size)), up[:, single]], axis=1)      # (n, G)
-    p = cyc[:, None] / g_hz[None, :]
-    need = p + u                                    # a task's occupancy is >= service + upload
+    p = cyc[:, None] / g_hz[None, :]                # compute time: what occupies a node
     # Dispatch slots (pull="any"): allowed (task, slot) pairs; release = first allowed slot.
     if capacity is not None:
         cap = np.asarray(capacity, float)
@@ -242,15 +227,14 @@ def completion_lp(release_s, deadline_s, cycles, node_hz, size_bits=None, *, upl
         r = np.maximum(r, first)                      # inf: never dispatchable
     ok_task = np.isfinite(r) & (dl > r)
     r0 = np.where(ok_task, r, 0.0)
-    # Breakpoints and the intervals inside each task's [r, D].
-    bp = np.unique(np.concatenate([[0.0], r[ok_task], dl[ok_task]]))
+    fits = ok_task[:, None] & (p + u <= (dl - r0)[:, None] + _EPS)   # the task alone fits
+    pi, pg = np.nonzero(fits)
+    d_pair = dl[pi] - u[pi, pg]                     # compute deadline in group g
+    # Breakpoints and the intervals inside each (task, group)'s [r, D - u].
+    bp = np.unique(np.concatenate([[0.0], r0[pi], d_pair]))
     L = np.diff(bp)
     K = L.size
-    k_lo = np.searchsorted(bp, r0)
-    k_hi = np.searchsorted(bp, np.where(ok_task, dl, 0.0))
-    fits = ok_task[:, None] & (need <= (dl - r0)[:, None] + _EPS)   # the task alone fits
-    pi, pg = np.nonzero(fits)
-    pair, vk = _ranges(k_lo[pi], k_hi[pi])
+    pair, vk = _ranges(np.searchsorted(bp, r0[pi]), np.searchsorted(bp, d_pair))
     vi, vg = pi[pair], pg[pair]
     nv = vi.size
     A = _Coo()
@@ -260,8 +244,8 @@ def completion_lp(release_s, deadline_s, cycles, node_hz, size_bits=None, *, upl
     A.add(t_row + vi, np.arange(nv), 1.0)
     # (node) rows
     n_row = A.rows((g_cnt[:, None] * L[None, :]).ravel())
-    A.add(n_row + vg * K + vk, np.arange(nv), p[vi, vg] if share_bandwidth else need[vi, vg])
-    ub = [np.minimum(1.0, L[vk] / need[vi, vg])]
+    A.add(n_row + vg * K + vk, np.arange(nv), p[vi, vg])
+    ub = [np.minimum(1.0, L[vk] / p[vi, vg])]
     if capacity is not None:
         ny, M = y_i.size, cap.shape[1]
         cy = cols + np.arange(ny)
@@ -270,9 +254,6 @@ def completion_lp(release_s, deadline_s, cycles, node_hz, size_bits=None, *, upl
         A.add(A.rows(cap.ravel()) + y_s * M + ar[y_i], cy, 1.0)
         ub.append(np.ones(ny))
         cols += ny
-    if share_bandwidth and (u[pi, pg] > 0).any():
-        cols = _sharing_rows(A, cols, ub, pi, pg, pair, vi, vg, vk, r0, dl, p, u, bp, L, K,
-                             n_row)
     Am, b = A.matrix(cols)
     ub = np.concatenate(ub)
     bounds = np.column_stack([np.zeros(cols), ub])
@@ -298,63 +279,6 @@ def completion_lp(release_s, deadline_s, cycles, node_hz, size_bits=None, *, upl
     return LPBound(tasks=float(out["tasks"]), bits=float(out["bits"]), done=done,
                    n_vars=int(Am.shape[1]), n_rows=int(Am.shape[0]), nnz=int(Am.nnz),
                    seconds=time.perf_counter() - t_start)
-
-
-def _sharing_rows(A, cols, ub, pi, pg, pair, vi, vg, vk, r0, dl, p, u, bp, L, K, n_row) -> int:
-    """Bandwidth sharing (module docstring, "Bandwidth"): per (node with upload terms, dispatch
-    slot) c, X_c >= sum v (tasks that succeed there), Y_c >= sum u v (their full-band uploads),
-    upload occupancy o_{ck} >= 0 in the intervals from the slot to the last deadline, counted in
-    the node rows, and sum_k o_ck >= Y_c + u_min (2 q X_c - q (q + 1)) for q = 0, 1, ...
-    (chords of X (X - 1) at integers)."""
-    sel = u[pi, pg] > 0                                        # pairs on upload nodes
-    key = np.stack([pg[sel], r0[pi[sel]]], axis=1)
-    combos, inv = np.unique(key, axis=0, return_inverse=True)
-    inv = inv.ravel()
-    C = combos.shape[0]
-    c_g, c_s = combos[:, 0].astype(np.int64), combos[:, 1]
-    pi_s, pg_s = pi[sel], pg[sel]
-    size = np.bincount(inv, minlength=C)
-    u_min = np.full(C, np.inf)
-    np.minimum.at(u_min, inv, u[pi_s, pg_s])
-    p_min = np.full(C, np.inf)
-    np.minimum.at(p_min, inv, p[pi_s, pg_s])
-    d_max = np.full(C, -np.inf)
-    np.maximum.at(d_max, inv, dl[pi_s])
-    # X tasks occupy >= X p_min + X^2 u_min <= d_max - s: chords beyond that X are not needed.
-    span = d_max - c_s
-    x_max = np.floor((-p_min + np.sqrt(p_min ** 2 + 4 * u_min * span)) / (2 * u_min)) + 1
-    n_q = np.minimum(size, x_max).astype(np.int64)
-    cX, cY = cols + np.arange(C), cols + C + np.arange(C)
-    cols += 2 * C
-    ub += [size.astype(float), np.full(C, np.inf)]
-    # v columns of the selected pairs -> their combo
-    combo_of_pair = np.full(pi.size, -1)
-    combo_of_pair[np.flatnonzero(sel)] = inv
-    vc = combo_of_pair[pair]
-    vs = np.flatnonzero(vc >= 0)
-    rx = A.rows(np.zeros(C))
-    A.add(rx + vc[vs], vs, 1.0)
-    A.add(rx + np.arange(C), cX, -1.0)
-    ry = A.rows(np.zeros(C))
-    A.add(ry + vc[vs], vs, u[vi[vs], vg[vs]])
-    A.add(ry + np.arange(C), cY, -1.0)
-    # o variables: intervals [s, d_max)
-    oc, ok = _ranges(np.searchsorted(bp, c_s), np.searchsorted(bp, d_max))
-    co = cols + np.arange(oc.size)
-    cols += oc.size
-    ub.append(L[ok])
-    A.add(n_row + c_g[oc] * K + ok, co, 1.0)
-    # chords q = 0 .. n_q - 1
-    qc, q = _ranges(np.zeros(C), n_q)
-    rq = A.rows(u_min[qc] * q * (q + 1))
-    A.add(rq + np.arange(qc.size), cY[qc], 1.0)
-    A.add(rq + np.arange(qc.size), cX[qc], 2 * q * u_min[qc])
-    # -1 for every o of the chord's combo
-    o_start = np.searchsorted(oc, np.arange(C))
-    n_o = np.bincount(oc, minlength=C)
-    ch, oo = _ranges(o_start[qc], o_start[qc] + n_o[qc])
-    A.add(rq + ch, co[oo], -1.0)
-    return cols
 
 
 # --- adapting an env's finished episodes -------------------------------------------------------
@@ -411,8 +335,7 @@ def _episode_lp(g: pd.DataFrame, ins: pd.DataFrame, env, pull: str,
                                "pull='any'")
         keep = s >= 0
         return completion_lp(s[keep] * tau, dl[keep], cycles[keep], env.world.node_hz,
-                             size[keep], upload_s=None if upload is None else upload[keep],
-                             share_bandwidth=bandwidth)
+                             size[keep], upload_s=None if upload is None else upload[keep])
     if pull == "any":
         return completion_lp(arrival_slot * tau, dl, cycles, env.world.node_hz, size,
                              upload_s=upload, area=area, capacity=cap, slot_s=tau)
@@ -424,8 +347,8 @@ def episode_bounds(env, pull: str = "fifo", bandwidth: bool = False) -> pd.DataF
     the env's policy achieved, and the optimality gap (bound - achieved) / bound.
 
     pull: "fifo" (the env's pull rule replayed) or "any" (any pull within the dispatch
-    capacity). bandwidth=True adds the upload terms to the TBSs and the ABS (and, with fifo,
-    the bandwidth sharing): tighter under heavy load, several times slower."""
+    capacity). bandwidth=True adds the upload terms to the TBSs and the ABS: each task's
+    compute there ends at least a full-band upload before its deadline."""
     led, ins, met = env.ledger(), env.inside_counts(), env.metrics()
     if led.empty:
         return pd.DataFrame()

@@ -1,4 +1,4 @@
-"""The paper's claims (SPEC 11), each checked against our results: paper / ours / verdict.
+"""The paper's claims (model.md §11), each checked against our results: paper / ours / verdict.
 
 Generated from the results files and training curves, never typed by hand. A numeric claim
 whose scale depends on this reproduction's calibrated free parameters (load, reward weights)
@@ -178,7 +178,7 @@ def curve_claims(curves: dict[str, list[pd.DataFrame]], panels: dict[str, list[s
 
 def flattening(curves: dict[str, list[pd.DataFrame]],
                methods: tuple[str, ...] = ("happo", "dhappo")) -> pd.DataFrame:
-    """The budget's flattening check (issue 5), one row per method's default-setting curves.
+    """The budget's flattening check, one row per method's default-setting curves.
 
     Over the last fifth of the updates (at least two), `move` is how much the seed-mean reward
     changes from the first to the last of them. The criterion compares it with the curve's 95%

@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any, Literal, Mapping
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 __all__ = ["ConfigError", "Params", "Scenario", "Training", "load_params", "parse_params",
            "with_overrides", "ASSIGNERS"]
@@ -108,7 +108,7 @@ class Reward(Strict):
 
 class Assignment(Strict):
     """Large-timescale settings: the auction's weights and the baselines' assignment scores."""
-    gamma1: float = Field(ge=0)     # weight of estimated energy (a cost: SPEC 8)
+    gamma1: float = Field(ge=0)     # weight of estimated energy (a cost: model.md §8)
     gamma2: float = Field(ge=0)     # weight of estimated successful tasks
     beta: float = Field(gt=0)       # bid scale (Eq. 33)
     capacity: int | None = Field(default=None, ge=1)   # UAV places per area; None = n_uavs
@@ -177,12 +177,23 @@ class Scenario(Strict):
 
 # --- methods --------------------------------------------------------------------------------
 class MuSo(Strict):
-    size_threshold_mbit: float = Field(gt=0)
     tbs_distance_m: float = Field(gt=0)
+
+
+class RandomMixP(Strict):
+    p_local: tuple[float, ...] = Field(min_length=1)   # candidates, chosen on validation episodes
+
+    @field_validator("p_local")
+    @classmethod
+    def _probabilities(cls, v):
+        if any(not 0.0 <= p <= 1.0 for p in v):
+            raise ValueError(f"each must be a probability in [0, 1], got {list(v)}")
+        return v
 
 
 class Baselines(Strict):
     mu_so: MuSo
+    random_mix: RandomMixP
 
 
 class Training(Strict):
@@ -213,8 +224,15 @@ class Training(Strict):
 
 
 class Evaluation(Strict):
-    seed: int = Field(ge=0)          # evaluation episodes' seed, apart from training seeds
+    seed: int = Field(ge=0)          # test episodes' seed (Figs. 5-7), apart from training seeds
+    validation_seed: int = Field(ge=0)   # validation episodes: choices are made here, never on seed
     episodes: int = Field(ge=1)      # episodes per (method, setting)
+
+    @model_validator(mode="after")
+    def _apart(self) -> "Evaluation":
+        if self.validation_seed == self.seed:
+            raise ValueError("validation_seed: must differ from seed (the test episodes)")
+        return self
 
 
 class Sweep(Strict):

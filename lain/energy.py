@@ -22,7 +22,7 @@ def flight_energy_j(move_time_s, speed, slot_s: float, p_hov_w: float, v_max: fl
                     p_max_w: float, p_stop_w: float):
     """Eq. 6 with hovering: moving time (p_hov + p_mov(v)) + hovering time p_hov.
 
-    Eq. 6 alone is 0/0 for a hovering UAV; a hovering rotorcraft still draws p_hov (SPEC 5).
+    Eq. 6 alone is 0/0 for a hovering UAV; a hovering rotorcraft still draws p_hov (model.md §5).
     """
     move_time_s = np.asarray(move_time_s, dtype=float)
     return slot_s * p_hov_w + move_time_s * move_power_w(speed, v_max, p_max_w, p_stop_w)

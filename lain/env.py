@@ -1,9 +1,9 @@
-"""The batched IAGCN simulator (SPEC 1-7): n_envs episodes advanced together with numpy arrays.
+"""The batched IAGCN simulator (model.md §1-7): n_envs episodes advanced together with numpy arrays.
 
 One step is one slot of every episode. Order of events in a slot t (time t0 = t * tau):
   1. the tasks each UAV pulled at t0 are dispatched to the destinations in `actions`; each
      task's completion time is known at once (Eq. 14, 19); it succeeds iff t_cp <= deadline,
-     otherwise it is dropped at dispatch as `late` and uses no node, bandwidth or energy (SPEC 3);
+     otherwise it is dropped at dispatch as `late` and uses no node, bandwidth or energy (model.md §3);
   2. nodes work for tau seconds, UAVs fly toward their assigned area (flight energy, Eq. 4-6);
   3. at an epoch boundary the assigner reassigns UAVs to areas (large timescale);
   4. tasks arrived by the next slot are queued; every UAV inside its assigned area (Eq. 8) pulls
@@ -209,7 +209,7 @@ class BatchedEnv:
         return chosen
 
     def _dispatch(self, chosen: np.ndarray) -> np.ndarray:
-        """Completion time, success and energy of every pulled task; FIFO per node (SPEC 3).
+        """Completion time, success and energy of every pulled task; FIFO per node (model.md §3).
 
         Works on 1-D arrays over the pulled tasks only (in (env, UAV, task slot) order).
         """
@@ -217,37 +217,20 @@ class BatchedEnv:
         E, U, N = self.n_envs, self.n_agents, self.n_nodes
         e, u, eu = self._act_e, self._act_u, self._act_eu
         node = w.dest_node.reshape(-1)[u * self.n_dest + chosen]
-        offload = node != u
         key = e * N + node                                   # (env, node) queue id
-        # Bandwidth of a receiving node is shared equally by its uploads of the slot. Admission
-        # (FIFO, t_cp <= deadline) is decided with the share of every upload sent to the node;
-        # a late task then uses no bandwidth (SPEC 3): the admitted uploads share it among
-        # themselves, which only shortens their completion times, so they stay admitted.
         se = self._se.reshape(-1)[eu * N + node]
         bits = self._act_bits
         cycles = bits * sc.task.cycles_per_bit
-        serve = cycles / w.node_hz[node]
+        serve = cycles / w.node_hz[node]                     # d c / f: the task's compute time
+        # Upload time with the node's whole band; with n admitted uploads each takes n times it.
+        full_up = np.where(node != u, bits / (sc.channel.bandwidth_hz * se), 0.0)
         t0 = self.t * sc.slot_s
-
-        def upload_s(sending):
-            n_up = np.bincount(key[sending], minlength=E * N)
-            share = sc.channel.bandwidth_hz / np.maximum(n_up[key], 1)
-            return np.where(offload, bits / (share * se), 0.0)
-
         order = np.argsort(key.astype(self._key_dtype), kind="stable")
-        t_cp, ok = self._fifo(key, upload_s(offload) + serve, self._act_deadline, t0, order)
-        upload = upload_s(offload & ok)
-        busy = np.where(ok, upload + serve, 0.0)
-        # Admitted tasks run back to back from the node's backlog: t_cp = t0 + W + cumsum(busy).
-        done = np.empty_like(busy)
-        done[order] = np.cumsum(busy[order])
-        first = np.zeros(E * N)
-        sk = key[order]
-        starts = np.r_[0, np.flatnonzero(np.diff(sk)) + 1] if sk.size else np.zeros(0, int)
-        first[sk[starts]] = done[order][starts] - busy[order][starts]
-        t_cp = np.where(ok, np.minimum(t0 + self.work.reshape(-1)[key] + done - first[key], t_cp),
-                        t_cp)
-        self.work = self.work + np.bincount(key, weights=busy, minlength=E * N).reshape(E, N)
+        t_cp, ok, n_up = self._admit(key, full_up, serve, self._act_deadline, t0, order)
+        upload = full_up * n_up[key]
+        # Eq. 20: a node's queue is compute only; an admitted task adds its d c / f to W.
+        self.work = self.work + np.bincount(key, weights=np.where(ok, serve, 0.0),
+                                            minlength=E * N).reshape(E, N)
         # Energy of succeeded tasks only (late ones are dropped at dispatch and cost nothing).
         energy = np.where(ok, w.node_kappa[node] * w.node_hz[node] ** 2 * cycles
                           + sc.channel.tx_power_w * upload, 0.0)
@@ -272,20 +255,32 @@ class BatchedEnv:
         a["episode_reward"] += reward.mean(axis=1)
         return reward
 
-    def _fifo(self, key, busy, deadline, t0, order):
-        """Sequential FIFO admission per node, vectorised across all (env, node) queues.
+    def _admit(self, key, full_up, serve, deadline, t0, order):
+        """FIFO admission per node with bandwidth shares that agree with it (model.md §3, Eq. 19-20).
 
         Tasks sent to one node in one slot queue in (UAV index, task slot) order (`order` sorts
-        them by queue, stably). A task's t_cp is t0 + W + busy, W the node's remaining work when
-        its turn comes; it is admitted (W += busy: the node is busy until t_cp) iff t_cp <=
-        deadline. Queues are independent, so the loop runs over queue positions only (at most
-        U * k_pull, usually a handful), longest queues first. Returns (t_cp, admitted).
+        them by queue, stably) and are decided one at a time. With n uploads admitted at the
+        node, each has the share B / n, so task j's completion is
+            t_cp_j = t0 + n u_j + W_j + s_j        (Eq. 19; u_j = d_j / (B se_j), 0 if local)
+        with W_j the node's compute queue when its turn comes (Eq. 20: W at the slot start plus
+        the compute s_i = d_i c / f of the tasks admitted before it; uploads do not occupy the
+        CPU). Task j is admitted iff, counting it, it and every upload admitted before it still
+        meet their deadlines: t_cp_j <= D_j and n' u_i + (t0 + W_i + s_i) <= D_i for those i,
+        n' = n + [j uploads] (earlier tasks' W does not change, only their share shrinks).
+        So the admitted set is consistent with its shares: every admitted task meets its
+        deadline with the final n (each admission re-checked all earlier ones at that n, and
+        later local tasks leave n alone), and a rejected task could not join the admitted tasks
+        before it, at the share it would get, without one of them (or itself) missing its
+        deadline (the shares only shrink as n grows). A rejected task is `late`; its recorded
+        t_cp is the one it would have had. Queues are independent, so the loop runs over queue
+        positions (at most U * k_pull, usually a handful), vectorised over all (env, node)
+        queues, longest first. Returns (t_cp, admitted, n per queue).
         """
         n = key.size
+        Q = self.n_envs * self.n_nodes
         t_cp, ok = np.empty(n), np.zeros(n, bool)
         if n == 0:
-            return t_cp, ok
-        Q = self.n_envs * self.n_nodes
+            return t_cp, ok, np.zeros(Q)
         skey = key[order]
         counts = np.bincount(skey, minlength=Q)
         rank = np.arange(n) - (np.cumsum(counts) - counts)[skey]
@@ -295,24 +290,42 @@ class BatchedEnv:
         depth = int(counts.max())
         n_long = np.searchsorted(-counts[by_len], -np.arange(depth), side="left")
         slot = row[skey] * depth + rank
-        pad_busy = np.zeros(Q * depth)
-        pad_dl = np.full(Q * depth, -np.inf)
-        pad_busy[slot], pad_dl[slot] = busy[order], deadline[order]
-        pad_busy, pad_dl = pad_busy.reshape(Q, depth), pad_dl.reshape(Q, depth)
+
+        def padded(x, fill):
+            out = np.full(Q * depth, fill)
+            out[slot] = x[order]
+            return out.reshape(Q, depth)
+
+        pad_up, pad_s, pad_dl = padded(full_up, 0.0), padded(serve, 0.0), padded(deadline, -np.inf)
+        pad_base = np.zeros((Q, depth))                 # t0 + W_j + s_j, without the upload
         pad_tcp, pad_ok = np.empty((Q, depth)), np.zeros((Q, depth), bool)
-        work = self.work.reshape(-1)[by_len]                    # W per queue, longest first
+        work = self.work.reshape(-1)[by_len]            # W per queue, longest queue first
+        n_adm = np.zeros(Q)                             # admitted uploads so far
+        cap = np.full(Q, np.inf)                        # min over admitted uploads of slack / u
         for p in range(depth):
-            q = n_long[p]                                       # queues with more than p tasks
-            tcp = work[:q] + pad_busy[:q, p]
-            tcp += t0
-            adm = tcp <= pad_dl[:q, p]
-            np.copyto(work[:q], tcp - t0, where=adm)
-            pad_tcp[:q, p], pad_ok[:q, p] = tcp, adm
+            q = n_long[p]                               # queues with more than p tasks
+            up, dl = pad_up[:q, p], pad_dl[:q, p]
+            base = work[:q] + pad_s[:q, p]
+            base += t0
+            n_new = n_adm[:q] + (up > 0)
+            tcp = base + n_new * up
+            adm = (tcp <= dl) & (n_new <= cap[:q])
+            with np.errstate(divide="ignore", invalid="ignore"):
+                own_cap = np.where(up > 0, (dl - base) / up, np.inf)
+            np.copyto(cap[:q], np.minimum(cap[:q], own_cap), where=adm)
+            np.copyto(work[:q], base - t0, where=adm)
+            np.copyto(n_adm[:q], n_new, where=adm)
+            pad_base[:q, p], pad_tcp[:q, p], pad_ok[:q, p] = base, tcp, adm
+        # Admitted tasks' final completion uses the final share count of their queue.
+        final = pad_base + n_adm[:, None] * pad_up
+        pad_tcp = np.where(pad_ok, final, pad_tcp)
         t_cp[order], ok[order] = pad_tcp.reshape(-1)[slot], pad_ok.reshape(-1)[slot]
-        return t_cp, ok
+        n_queue = np.empty(Q)
+        n_queue[by_len] = n_adm
+        return t_cp, ok, n_queue
 
     def _advance(self) -> None:
-        """Nodes work tau seconds; UAVs fly straight toward their area, then hover (SPEC 8)."""
+        """Nodes work tau seconds; UAVs fly straight toward their area, then hover (model.md §8)."""
         sc, w = self.scenario, self.world
         tau = sc.slot_s
         self.work = np.maximum(self.work - tau, 0.0)
@@ -360,40 +373,54 @@ class BatchedEnv:
                         dest_node=self.world.dest_node, node_hz=self.world.node_hz,
                         node_kappa=self.world.node_kappa, pos=self.pos)
 
-    def queued_tasks(self, max_n: int | None = None):
-        """The tasks waiting in each area's queue now: (bits, arrival_s, deadline_s, weight),
-        each (E, M, n), weight 1 for a task and 0 for padding (n <= max_n, default 2 k_pull)."""
+    def _waiting(self):
+        """Every area queue's index range now and which tasks in it are valid (not expired).
+
+        An area's queue is the index range [start, hi) of its arrival-ordered tasks (hi: arrived
+        by t0; start: past the last task pulled and past tasks too old to be valid). Returns
+        (start (E*M,), flat task index (E*M, width), valid (E*M, width))."""
         sc, tk = self.scenario, self.tasks
-        n = max_n or 2 * self.k_pull
-        fi = tk.first_idx
-        lo = fi[:, :, max(self.t - sc.task.deadline_slots_max + 1, 0)]
-        hi = fi[:, :, self.t + 1]
-        idx = np.maximum(self.head, lo)[..., None] + np.arange(n)
+        E, M = self.n_envs, self.n_areas
         C = tk.size_bits.shape[2]
-        idc = np.minimum(idx, C - 1)
-        dl = np.take_along_axis(tk.deadline_s, idc, axis=2)
-        ok = (idx < hi[..., None]) & (dl > self.t * sc.slot_s)
-        return (np.where(ok, np.take_along_axis(tk.size_bits, idc, axis=2), 0.0),
-                np.take_along_axis(tk.arrival_slot, idc, axis=2) * sc.slot_s,
-                np.where(ok, dl, 0.0), ok.astype(float))
+        fi = tk.first_idx
+        lo = fi[:, :, max(self.t - sc.task.deadline_slots_max + 1, 0)]   # older ones expired
+        hi = fi[:, :, self.t + 1].reshape(-1)
+        start = np.maximum(self.head, lo).reshape(-1)
+        width = max(1, int((hi - start).max()))
+        idx = start[:, None] + np.arange(width)
+        flat = np.arange(E * M)[:, None] * C + np.minimum(idx, C - 1)
+        valid = (idx < hi[:, None]) & (tk.deadline_s.reshape(-1)[flat] > self.t * sc.slot_s)
+        return start, flat, valid
+
+    def queued_tasks(self, max_n: int | None = None):
+        """The valid tasks waiting in each area's queue now (arrived, not pulled, not expired),
+        oldest first: (bits, arrival_s, deadline_s, weight), each (E, M, n), weight 1 for a task
+        and 0 for padding. n is the longest queue's count (every waiting task), or max_n: then
+        each area's first max_n."""
+        sc, tk = self.scenario, self.tasks
+        E, M = self.n_envs, self.n_areas
+        _, flat, valid = self._waiting()
+        rank = np.cumsum(valid, axis=1) - 1
+        n = max(1, int(valid.sum(axis=1).max()) if max_n is None else int(max_n))
+        r, c = np.nonzero(valid & (rank < n))
+        ti = flat[r, c]
+        out = np.zeros((4, E * M, n))
+        out[:, r, rank[r, c]] = (tk.size_bits.reshape(-1)[ti],
+                                 tk.arrival_slot.reshape(-1)[ti] * sc.slot_s,
+                                 tk.deadline_s.reshape(-1)[ti], np.ones(ti.size))
+        return tuple(x.reshape(E, M, n) for x in out)
 
     # --- pulling tasks from the area queues ------------------------------------------------
     def _pull(self) -> None:
         """Every UAV inside its area takes up to k_pull valid tasks from the queue's head.
 
-        An area's queue is the index range [start, hi) of its arrival-ordered tasks (hi: arrived
-        by t0; start: past the last task pulled and past tasks too old to be valid); tasks in it
-        whose deadline has passed are skipped (they expire). UAVs of one area take consecutive
-        blocks of k_pull valid tasks in UAV index order. Only areas with a UAV inside are scanned.
+        Tasks in a queue's range whose deadline has passed are skipped (they expire). UAVs of
+        one area take consecutive blocks of k_pull valid tasks in UAV index order.
         """
-        sc, tk = self.scenario, self.tasks
+        tk = self.tasks
         E, U, M, K = self.n_envs, self.n_agents, self.n_areas, self.k_pull
         C = tk.size_bits.shape[2]
-        t0 = self.t * sc.slot_s
-        fi = tk.first_idx
-        lo = fi[:, :, max(self.t - sc.task.deadline_slots_max + 1, 0)]   # older ones expired
-        hi = fi[:, :, self.t + 1]
-        start = np.maximum(self.head, lo)
+        start, _, valid = self._waiting()
         inside = self.inside()
         area = self.target
         em_u = self._e[:, None] * M + area                                 # (E, U) queue id
@@ -401,47 +428,33 @@ class BatchedEnv:
         same = (area[:, :, None] == area[:, None, :]) & inside[:, None, :]
         q = (same & self._earlier).sum(axis=2)
         demand = np.bincount(em_u[inside], minlength=E * M) * K
-        rows = np.flatnonzero(demand)
-        n_take = np.zeros((E, U), np.int64)
-        self._queue_len = (hi - start).astype(float)
-        if rows.size:
-            s_r, h_r = start.reshape(-1)[rows], hi.reshape(-1)[rows]
-            width = max(1, int((h_r - s_r).max()))
-            idx = s_r[:, None] + np.arange(width)
-            flat = rows[:, None] * C + np.minimum(idx, C - 1)
-            valid = (idx < h_r[:, None]) & (tk.deadline_s.reshape(-1)[flat] > t0)
-            n_valid = valid.sum(axis=1)
-            cols = np.nonzero(valid)[1]                       # valid positions, row by row
-            offset = np.cumsum(n_valid) - n_valid
-            row_of = np.full(E * M, -1)
-            row_of[rows] = np.arange(rows.size)
-            r_u = row_of[em_u]
-            nv_u = np.where(inside, n_valid[np.maximum(r_u, 0)], 0)
-            n_take = np.clip(nv_u - q * K, 0, K)
-            # Head moves past the last task pulled from each scanned area.
-            taken = np.minimum(demand[rows], n_valid)
-            cols_ = cols if cols.size else np.zeros(1, np.int64)       # no valid task anywhere
-            last = cols_[np.minimum(offset + np.maximum(taken, 1) - 1, cols_.size - 1)]
-            new_head = np.where(taken > 0, s_r + last + 1, self.head.reshape(-1)[rows])
-            self.head.reshape(-1)[rows] = new_head
-            self._queue_len.reshape(-1)[rows] = h_r - new_head
+        n_valid = valid.sum(axis=1)
+        cols = np.nonzero(valid)[1]                           # valid positions, row by row
+        offset = np.cumsum(n_valid) - n_valid
+        n_take = np.clip(np.where(inside, n_valid[em_u], 0) - q * K, 0, K)
+        # Head moves past the last task pulled from each area.
+        taken = np.minimum(demand, n_valid)
+        if cols.size:
+            last = cols[np.minimum(offset + np.maximum(taken, 1) - 1, cols.size - 1)]
+            self.head = np.where(taken > 0, start + last + 1,
+                                 self.head.reshape(-1)).reshape(E, M)
+        self._queue_len = (n_valid - taken).reshape(E, M).astype(float)   # valid tasks left
         if self.keep_ledger:
             np.add.at(self.inside_log[:, self.t], (np.broadcast_to(self._e[:, None], area.shape)
                                                    [inside], area[inside]), 1)
         active = np.arange(K) < n_take[..., None]                          # (E, U, K)
         act_idx = np.flatnonzero(active)
-        e = act_idx // (U * K)
         eu = act_idx // K
-        j = act_idx % K
         if act_idx.size:
-            r = r_u.reshape(-1)[eu]
-            col = cols[offset[r] + q.reshape(-1)[eu] * K + j]
-            self._act_task = rows[r] * C + s_r[r] + col                  # flat (e, m, i)
+            em = em_u.reshape(-1)[eu]
+            col = cols[offset[em] + q.reshape(-1)[eu] * K + act_idx % K]
+            self._act_task = em * C + start[em] + col                    # flat (e, m, i)
         else:
             self._act_task = np.zeros(0, np.int64)
         self._active, self._act_idx = active, act_idx
-        self._act_e, self._act_eu, self._act_u = e, eu, eu % U
+        self._act_e, self._act_eu, self._act_u = act_idx // (U * K), eu, eu % U
         ti = self._act_task
+        sc = self.scenario
         self._act_bits = tk.size_bits.reshape(-1)[ti]
         self._act_deadline = tk.deadline_s.reshape(-1)[ti]
         self._act_arrival = tk.arrival_slot.reshape(-1)[ti] * sc.slot_s

@@ -181,16 +181,19 @@ def evaluate_point(params: Params, sweep: str, setting: str, models_dir: str | P
 
 
 def reference_rows(params: Params, episodes: int, seed: int):
-    """coord-greedy's metrics, and the upper bound's completion ratio as method "bound"."""
+    """coord-greedy's metrics, the upper bound's completion ratio as method "bound", and the
+    state-blind random mixture (its p chosen on the validation episodes of this setting)."""
     import numpy as np
     import pandas as pd
 
     from lain.bounds import evaluate_with_bound
+    from lain.evaluate import evaluate
     df = evaluate_with_bound("coord-greedy", params, episodes, seed)
     bound = df[["env", "episode"]].assign(
         method="bound", completion_ratio=df["bound_completion_ratio"],
         energy_efficiency_bit_per_j=np.nan, avg_latency_s=np.nan)
-    return pd.concat([df, bound], ignore_index=True)
+    return pd.concat([df, bound, evaluate("random-mix", params, episodes, seed)],
+                     ignore_index=True)
 
 
 def sweep_results(params: Params, sweep: str, results_dir: str | Path = "results"):

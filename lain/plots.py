@@ -16,16 +16,17 @@ METRICS = {
     "completion_ratio": "Task completion ratio",
     "avg_latency_s": "Average task latency (s)",
 }
-# One colour and marker per method, fixed across figures.
+# One colour, marker, label and line style per method, fixed across figures.
 STYLE = {
-    "dhappo": ("tab:red", "o", "D-HAPPO (proposed)"),
-    "happo": ("tab:blue", "s", "HAPPO"),
-    "lb-rbo": ("tab:green", "^", "LB-RBO"),
-    "mu-so": ("tab:purple", "v", "MU-SO"),
-    "gm-sp": ("tab:brown", "x", "GM-SP"),
-    "vcg+lb-rbo": ("tab:olive", "P", "VCG + LB-RBO offloading"),
-    "coord-greedy": ("black", None, "coordinated greedy (reference)"),
-    "bound": ("gray", None, "upper bound (reference)"),
+    "dhappo": ("tab:red", "o", "D-HAPPO (proposed)", "-"),
+    "happo": ("tab:blue", "s", "HAPPO", "-"),
+    "lb-rbo": ("tab:green", "^", "LB-RBO", "-"),
+    "mu-so": ("tab:purple", "v", "MU-SO", "-"),
+    "gm-sp": ("tab:brown", "x", "GM-SP", "-"),
+    "vcg+lb-rbo": ("tab:olive", "P", "VCG + LB-RBO offloading", "-"),
+    "coord-greedy": ("black", None, "coordinated greedy (reference)", "--"),
+    "bound": ("gray", None, "upper bound (reference)", "--"),
+    "random-mix": ("tab:gray", None, "random mixture (state-blind yardstick)", ":"),
 }
 
 
@@ -58,8 +59,7 @@ def sweep_panels(df: pd.DataFrame, x: str, xlabel: str, methods: list[str], titl
             xs = np.array(g.index, float)
             mu = np.array([v[0] for v in g.values])
             hw = np.array([v[1] for v in g.values])
-            color, marker, name = STYLE.get(m, ("gray", ".", m))
-            ls = "--" if marker is None else "-"
+            color, marker, name, ls = STYLE.get(m, ("gray", ".", m, "-"))
             ax.plot(xs, mu, ls, color=color, marker=marker, label=name)
             ax.fill_between(xs, mu - hw, mu + hw, color=color, alpha=0.15, linewidth=0)
         ax.set_xlabel(xlabel)

@@ -1,4 +1,4 @@
-"""Geometry, compute nodes and task draws of one scenario (SPEC 1-2).
+"""Geometry, compute nodes and task draws of one scenario (model.md §1-2).
 
 Node numbering, used everywhere: 0..U-1 the UAV CPUs, U..U+B-1 the TBSs, U+B the ABS.
 Action numbering of UAV u: 0 = local, 1..U-1 = the other UAVs in index order (u skipped),
@@ -25,7 +25,7 @@ class World:
     dest_node: np.ndarray    # (U, n_dest) node index of action a for UAV u
     noise_w: float
     p_hov_w: float
-    speed: float             # planned cruise speed (energy-optimal, SPEC 8)
+    speed: float             # planned cruise speed (energy-optimal, model.md §8)
 
     @classmethod
     def from_scenario(cls, sc: Scenario) -> "World":

@@ -22,9 +22,11 @@ def test_alg1_hand_case_local_cheapest():
     # T_fly = 150 / 15 = 10 s, E_fly = 85 W * 10 s = 850 J.
     # Local: 1e-28 * (2e9)^2 * 3e8 = 0.12 J, 0.15 s; TBS: 0.5 * 1e6 / 1e8 + 0.27 = 0.275 J.
     # Local is cheapest; both start at t = 10 s: 10.15 <= 10.5 succeeds, 10.15 > 10.1 fails.
+    # E~ sums the chosen execution's energy over every task of the area (Alg. 1 line 18), the
+    # one that misses its deadline included: 850 + 2 * 0.12.
     s, e, x = _one_uav_two_tasks()
     assert s[0, 0, 0] == 1.0
-    assert e[0, 0, 0] == pytest.approx(850.0 + 0.12)
+    assert e[0, 0, 0] == pytest.approx(850.0 + 2 * 0.12)
     assert x[0, 0, 0] == pytest.approx(0.15)
 
 
@@ -39,11 +41,11 @@ def test_alg1_hand_case_offload_cheapest():
 
 def test_place_values_marginal_tasks():
     # cap = stay / mean_x = 15 / 0.15 = 100 tasks: the 1st UAV takes the one success, the 2nd
-    # adds none. Values = beta (g2 S - g1 E): 2 (1 - 0.001 * 850.12), 2 (0 - 0.001 * 850).
+    # adds none. Values = beta (g2 S - g1 E): 2 (1 - 0.001 * 850.24), 2 (0 - 0.001 * 850).
     s, e, x = _one_uav_two_tasks()
     v = place_values(s, e, x, np.full((1, 1, 1), 850.0), np.full((1, 1, 1), 15.0), 2,
                      gamma1=1e-3, gamma2=1.0, beta=2.0)
-    np.testing.assert_allclose(v[0, 0, 0], [2 * (1 - 0.85012), 2 * (0 - 0.85)])
+    np.testing.assert_allclose(v[0, 0, 0], [2 * (1 - 0.85024), 2 * (0 - 0.85)])
     # Many successes: places split them in blocks of cap, non-increasing.
     v = place_values(np.full((1, 1, 1), 250.0), np.full((1, 1, 1), 900.0), np.full((1, 1, 1), 0.1),
                      np.full((1, 1, 1), 850.0), np.full((1, 1, 1), 10.0), 4, 0.0, 1.0, 1.0)

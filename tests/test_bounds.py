@@ -52,23 +52,20 @@ def test_dispatch_capacity_binds_in_pull_any():
     assert b.tasks == pytest.approx(1 / 0.6)      # only [1, 2] is usable, 0.6 s each
 
 
-def test_upload_and_bandwidth_sharing_by_hand():
-    # One station, service ~0, full-band upload 0.1 s, ten tasks dispatched at 0, due at 1 s.
-    # X uploads share the bandwidth: X^2 0.1 s <= 1 s -> at most 3 in reality. The LP's chord
-    # q = 3 gives 0.1 X + 0.1 (6 X - 12) <= 1, i.e. X <= 22 / 7.
+def test_upload_moves_the_compute_deadline_by_hand():
+    # One 1 Hz node, tasks of 0.3 cycles released at 0 and due at 1 s. Without upload terms
+    # 1 / 0.3 = 10/3 tasks fit; with a 0.4 s upload each must be computed by 0.6 s: 0.6 / 0.3 = 2.
     n = 10
-    kw = dict(upload_s=np.full((n, 1), 0.1))
-    b = completion_lp(np.zeros(n), np.ones(n), np.ones(n), [1e12], **kw, share_bandwidth=True)
-    assert b.tasks == pytest.approx(22 / 7)
-    # Without sharing each upload costs 0.1 s: 10 fit.
-    assert completion_lp(np.zeros(n), np.ones(n), np.ones(n), [1e12], **kw).tasks == \
-        pytest.approx(10.0)
-    # Released in two slots (0 and 1, due 2 s): each slot's group shares on its own: X0, X1
-    # with X^2 0.1 in each group and a total of 2 s: 2 * 22/7 would need 2 s exactly -> 44/7.
-    r = np.repeat([0.0, 1.0], 5)
-    b = completion_lp(r, np.full(n, 2.0), np.ones(n), [1e12], upload_s=np.full((n, 1), 0.1),
-                      share_bandwidth=True)
-    assert 6.0 - 1e-9 <= b.tasks <= 44 / 7 + 1e-9
+    assert completion_lp(np.zeros(n), np.ones(n), np.full(n, 0.3), [1.0]).tasks == \
+        pytest.approx(10 / 3)
+    b = completion_lp(np.zeros(n), np.ones(n), np.full(n, 0.3), [1.0],
+                      upload_s=np.full((n, 1), 0.4))
+    assert b.tasks == pytest.approx(2.0)
+    # Uploads do not occupy the node (Eq. 20): a fast node takes all ten despite 0.1 s uploads.
+    b = completion_lp(np.zeros(n), np.ones(n), np.ones(n), [1e12], upload_s=np.full((n, 1), 0.1))
+    assert b.tasks == pytest.approx(10.0)
+    # An upload longer than the window: the task cannot succeed there.
+    assert completion_lp([0.0], [1.0], [0.3], [1.0], upload_s=[[0.8]]).tasks == 0.0
 
 
 def test_station_channel_bound_holds_for_every_inside_uav(params):

@@ -63,8 +63,9 @@ def test_offload_to_tbs_shares_bandwidth_and_queues(params):
         env.step(np.zeros(step.active.shape, int))
     led = env.ledger().sort_values("task_id")
     bits = led.size_bits.to_numpy()
-    busy = bits / rate + bits * 300 / 3e9                    # upload + service, node busy to t_cp
-    np.testing.assert_allclose(led.t_cp_s.to_numpy(), np.cumsum(busy), rtol=1e-9)
+    # Eq. 19-20: own upload at the shared rate + the compute queued before it + its own compute.
+    np.testing.assert_allclose(led.t_cp_s.to_numpy(), bits / rate + np.cumsum(bits * 300 / 3e9),
+                               rtol=1e-9)
     assert (led.destination == "tbs0").all()
     m = env.metrics().iloc[0]
     e_proc = (0.5 * bits / rate + 1e-28 * 9e18 * bits * 300).sum()
@@ -90,9 +91,9 @@ def test_late_task_is_dropped_and_costs_nothing(params):
                                np.cumsum(ok.sort_values("task_id").size_bits * 300 / 2e9))
 
 
-def test_late_uploads_give_their_bandwidth_back(params):
-    """Admission uses the share of every upload sent to the node; the admitted uploads then
-    share the bandwidth among themselves only (a late task uses no bandwidth, SPEC 3)."""
+def test_admitted_uploads_share_the_band_among_themselves(params):
+    """A late task uses no bandwidth (SPEC 3): the admitted uploads share B among themselves,
+    and each admitted task meets its deadline at that share."""
     sc = one_area_everywhere(params, backlog=40, **{"scenario.n_uavs": 1, "scenario.k_pull": 40,
                                                    "scenario.task.deadline_slots_min": 1,
                                                    "scenario.task.deadline_slots_max": 1})
@@ -112,8 +113,82 @@ def test_late_uploads_give_their_bandwidth_back(params):
     d = np.sqrt((pos[0] - tbs.x) ** 2 + (pos[1] - tbs.y) ** 2 + (30.0 - tbs.height) ** 2)
     se = spectral_efficiency(0.5, ground_gain(d, -50.0), dbm_to_w(-114.0))
     rate = 1e7 / len(ok) * se                                           # shared by the admitted
-    busy = ok.size_bits.to_numpy() / rate + ok.size_bits.to_numpy() * 300 / 3e9
-    np.testing.assert_allclose(ok.t_cp_s.to_numpy(), np.cumsum(busy), rtol=1e-9)
+    bits = ok.size_bits.to_numpy()
+    t_cp = bits / rate + np.cumsum(bits * 300 / 3e9)
+    np.testing.assert_allclose(ok.t_cp_s.to_numpy(), t_cp, rtol=1e-9)
+    assert (t_cp <= ok.deadline_s.to_numpy() + 1e-12).all()
+
+
+def test_n_uploads_to_the_abs_in_one_slot_by_hand(params):
+    """n same-slot uploads to one node: task j completes at t0 + n u + j s (Eq. 19-20, u the
+    full-band upload, s = d c / f), and the node's queue after the slot holds n s - tau."""
+    n = 20
+    sc = one_area_everywhere(params, backlog=n, **{"scenario.n_uavs": 1, "scenario.k_pull": n,
+                                                  "scenario.task.size_rel_halfwidth": 0.0,
+                                                  "scenario.task.deadline_slots_min": 50,
+                                                  "scenario.task.deadline_slots_max": 50})
+    env = BatchedEnv(sc, n_envs=1, seed=1, assigner="nearest", ledger=True)
+    step = env.reset()
+    abs_node = env.n_nodes - 1
+    u = 0.75e6 / (1e7 * env.slot_view().se[0, 0, abs_node])           # full-band upload, s
+    s = 0.75e6 * 300 / 4e9                                              # 56.25 ms on the ABS
+    a = np.where(step.active, env.n_dest - 1, 0)                       # all to the ABS
+    env.step(a)
+    assert env.work[0, abs_node] == pytest.approx(n * s - 1.0)          # compute only, less tau
+    for _ in range(sc.slots - 1):
+        env.step(np.zeros(step.active.shape, int))
+    led = env.ledger().sort_values("task_id")
+    assert (led.status == "succeeded").all() and (led.destination == "abs").all()
+    np.testing.assert_allclose(led.t_cp_s.to_numpy(), n * u + s * np.arange(1, n + 1),
+                               rtol=1e-9)
+
+
+def test_a_saturated_node_computes_nearly_all_the_time(params):
+    """Every UAV inside its area from t = 0, every task to the ABS at 3.2x its compute
+    capacity: the ABS's compute queue is non-empty at the end of nearly every slot (under the
+    old "busy until t_cp" rule, which charged uploads to the CPU, it computed 53% of the time)."""
+    sc = with_overrides(params, {"scenario.areas": [
+        dict(x=500.0, y=500.0, radius=800.0, backlog=80, arrival_rate=56.0)]}).scenario
+    env = BatchedEnv(sc, n_envs=2, seed=0, assigner="nearest")
+    step = env.reset()
+    busy = []
+    for _ in range(sc.slots - 1):
+        step = env.step(np.where(step.active, env.n_dest - 1, 0))
+        busy.append(env.work[:, -1] > 0)                  # busy for the whole slot just ended
+    assert np.mean(busy) >= 0.85
+
+
+@given(seed=st.integers(0, 10_000), n=st.integers(1, 40), n_queues=st.integers(1, 4),
+       t0=st.sampled_from([0.0, 3.0]))
+def test_admission_agrees_with_the_shares(params, seed, n, n_queues, t0):
+    """On random slots: every admitted task meets its deadline at the final shares (B over the
+    uploads admitted at its node), and no rejected task could join the tasks admitted before it,
+    at the share it would then get, without it or one of them missing its deadline."""
+    rng = np.random.default_rng(seed)
+    env = BatchedEnv(params.scenario, n_envs=2, seed=0)
+    env.reset()
+    env.work = rng.uniform(0, 1.5, env.work.shape) * (rng.random(env.work.shape) < 0.7)
+    key = rng.integers(0, n_queues, n) * 3 % (2 * env.n_nodes)
+    up = np.where(rng.random(n) < 0.8, rng.uniform(0.001, 0.2, n), 0.0)   # 0: local task
+    serve = rng.uniform(0.01, 0.3, n)
+    dl = t0 + rng.uniform(0.05, 3.0, n)
+    order = np.argsort(key, kind="stable")
+    t_cp, ok, n_up = env._admit(key, up, serve, dl, t0, order)
+    w0 = env.work.reshape(-1)
+    for q in np.unique(key):
+        idx = order[key[order] == q]                     # this queue's tasks in FIFO order
+        adm = idx[ok[idx]]
+        n_final = (up[adm] > 0).sum()
+        assert n_up[q] == n_final
+        w = w0[q] + np.cumsum(serve[adm]) - serve[adm]   # compute queued before each
+        np.testing.assert_allclose(t_cp[adm], t0 + n_final * up[adm] + w + serve[adm])
+        assert (t_cp[adm] <= dl[adm] + 1e-12).all()
+        pos = {int(i): k for k, i in enumerate(idx)}     # place in the queue
+        for j in idx[~ok[idx]]:
+            group = np.array([i for i in adm if pos[int(i)] < pos[int(j)]] + [j])
+            n_j = n_final + (up[j] > 0)
+            w_g = w0[q] + np.cumsum(serve[group]) - serve[group]
+            assert (t0 + n_j * up[group] + w_g + serve[group] > dl[group] + 1e-12).any()
 
 
 @given(seed=st.integers(0, 10_000), n_uavs=st.integers(1, 12),
@@ -142,9 +217,13 @@ def test_invariants_random(params, seed, n_uavs, bandwidth, k_pull, assigner):
     assert set(led.status) <= {"succeeded", "late", "expired", "pending"}
     assert len(led) == met.n_tasks.sum()
     assert not led.duplicated(["env", "episode", "task_id"]).any()
-    # succeeded iff t_cp <= deadline, for every dispatched task
+    # a succeeded task meets its deadline; a late one misses it, or is an upload whose share
+    # would have made an upload admitted before it at that node miss its own (lain/env.py _admit)
     disp = led[led.status.isin(["succeeded", "late"])]
-    assert ((disp.t_cp_s <= disp.deadline_s) == (disp.status == "succeeded")).all()
+    meets = disp.t_cp_s <= disp.deadline_s
+    assert meets[disp.status == "succeeded"].all()
+    late_ok = disp[(disp.status == "late") & meets]
+    assert (late_ok.destination != late_ok.dispatcher).all()
     assert led[~led.status.isin(["succeeded", "late"])].t_cp_s.isna().all()
     # metrics recompute from the ledger
     for (e,), g in led.groupby(["env"]):

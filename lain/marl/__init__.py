@@ -1,4 +1,4 @@
-"""HAPPO and D-HAPPO learners (SPEC 10): train(), checkpoints, and trained policies as offloaders.
+"""HAPPO and D-HAPPO learners (model.md §10): train(), checkpoints, and trained policies as offloaders.
 
 Layout (HARL's separation): buffer.py (rollouts, GAE), actors.py (MLP and diffusion actors, one
 interface), critic.py (V, value normalisation), happo.py (the sequential update), train.py (the

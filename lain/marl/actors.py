@@ -1,4 +1,4 @@
-"""Actors: one interface, two bodies (SPEC 10).
+"""Actors: one interface, two bodies (model.md §10).
 
 An actor maps a batch of observations (B, obs_dim) and a batch of stored noise (B, noise_dim) to
 logits laid out (B, n_dest, k_pull): one categorical over destinations per pulled-task slot. The

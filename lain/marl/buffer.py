@@ -24,7 +24,7 @@ class Rollout:
     actions: Tensor    # (T, E, U, k_pull) int64
     noise: Tensor      # (T, E, U, noise_dim) float32 (noise_dim = 0 for the MLP actor)
     values: Tensor     # (T + 1, E) normalised V predictions; row T is the bootstrap V(s_T)
-    rewards: Tensor    # (T, E) team reward = mean over agents (SPEC 7)
+    rewards: Tensor    # (T, E) team reward = mean over agents (model.md §7)
     dones: Tensor      # (T, E) bool: step t ended the episode (a true terminal)
 
     @classmethod
