@@ -43,6 +43,10 @@ lock: venv
 	$(BIN)/pip install --quiet pip-tools
 	$(BIN)/pip-compile --quiet --no-emit-index-url --no-emit-find-links --extra test \
 	  --strip-extras -o environment.lock pyproject.toml
+	# pip-compile pins what is installed here (the CPU wheel's local label, torch==X+cpu), which
+	# only PyTorch's own index serves; the plain version matches that wheel here and PyPI's
+	# elsewhere.
+	sed -i -E 's/^(torch==[0-9.]+)\+[a-z0-9]+$$/\1/' environment.lock
 
 clean-venv:
 	rm -rf $(VENV)

@@ -1,9 +1,9 @@
-"""Rule-based methods (paper Sec. V, model.md §9) and sanity policies.
+"""Rule-based offloaders (paper Sec. V, model.md §9) and sanity policies.
 
-A method is a pair (assigner, offloader). An assigner maps the env to a target area per
-(env, UAV); an offloader maps (env, step) to actions (E, U, k_pull). Baselines may read the
-env's slot snapshot (`env.slot_view()`); each threshold and weight comes from params.yaml and
-was set once from the paper's wording, never tuned against the learned methods.
+An offloader maps (env, step) to actions (E, U, k_pull); the assigners they are paired with are
+in lain/assigners.py, and the pairs are named in lain/methods.py. Baselines may read the env's
+slot snapshot (`env.slot_view()`); each threshold and weight comes from params.yaml and was set
+once from the paper's wording, never tuned against the learned methods.
 """
 from __future__ import annotations
 
@@ -13,9 +13,8 @@ from typing import Callable
 import numpy as np
 import pandas as pd
 
-from lain.auction import vcg_assignment
-from lain.config import Params, Scenario
-from lain.env import BatchedEnv, Step, nearest_area
+from lain.config import Params
+from lain.env import BatchedEnv, Step, run
 
 Offloader = Callable[[BatchedEnv, Step], np.ndarray]
 
@@ -70,7 +69,6 @@ def best_mix_p(params: Params, episodes: int | None = None) -> tuple[float, pd.D
     """random-mix's p_local: the candidate of `baselines.random_mix.p_local` with the highest
     mean completion on the validation episodes (`evaluation.validation_seed`, never the test
     seed). Returns (p, one row per candidate)."""
-    from lain.evaluate import run
     ev = params.evaluation
     rows = []
     for p in params.baselines.random_mix.p_local:
@@ -82,37 +80,11 @@ def best_mix_p(params: Params, episodes: int | None = None) -> tuple[float, pd.D
     return float(table.p_local[table.completion_ratio.idxmax()]), table
 
 
-def _match(env: BatchedEnv, values: np.ndarray, places: int) -> np.ndarray:
-    """Welfare-maximising matching per env; a UAV left unassigned keeps its current area."""
-    out = np.stack([vcg_assignment(values[e], places) for e in range(env.n_envs)])
-    return np.where(out >= 0, out, env.target)
-
-
-# --- MU-SO ------------------------------------------------------------------------------------
-def mu_so_assigner(env: BatchedEnv) -> np.ndarray:
-    """Max-utility matching: score = w_p proximity + w_u urgency, areas shared evenly.
-
-    proximity = 1 - distance / region diagonal; urgency of an area = sum over its waiting tasks
-    of tau / time-to-deadline (tasks due sooner weigh more), scaled by the largest area's.
-    The matching maximises the total score with ceil(U / M) places per area (Hungarian).
-    """
-    sc, w = env.scenario, env.world
-    a = sc.assignment
-    d = np.linalg.norm(env.pos[:, :, None] - w.area_xy[None, None], axis=-1)
-    proximity = 1.0 - d / (np.sqrt(2) * sc.region_m)
-    _, _, dl, weight = env.queued_tasks()
-    slack = np.maximum(dl - env.t * sc.slot_s, sc.slot_s)
-    pressure = (weight * sc.slot_s / slack).sum(axis=2)                     # (E, M)
-    urgency = pressure / np.maximum(pressure.max(axis=1, keepdims=True), 1e-12)
-    score = a.mu_so_w_proximity * proximity + a.mu_so_w_urgency * urgency[:, None, :]
-    return _match(env, score, places=-(-env.n_agents // env.n_areas))
-
-
 @dataclass(frozen=True)
 class MuSoOffloader:
     """Static rule: a task larger than the threshold goes to the nearest TBS if that is within
     `tbs_distance_m`, else to the ABS; smaller tasks run locally. Blind to queues and channels.
-    The paper's wording is relative ("computation-intensive tasks"): make_method sets the
+    The paper's wording is relative ("computation-intensive tasks"): lain.methods sets the
     threshold to the scenario's mean task size, so it follows Fig. 6's size sweep."""
     size_threshold_bits: float
     tbs_distance_m: float
@@ -126,26 +98,13 @@ class MuSoOffloader:
         return np.where(v.bits > self.size_threshold_bits, remote[..., None], 0).astype(np.int64)
 
 
-# --- LB-RBO -----------------------------------------------------------------------------------
-def lb_rbo_assigner(env: BatchedEnv) -> np.ndarray:
-    """Spread UAVs by area load: the (k+1)-th UAV of an area is worth load / (k + 1) tasks
-    (load = arrival rate x epoch + waiting tasks), less the arrivals it misses while flying
-    there; the assignment maximising the total is solved exactly (Hungarian)."""
-    sc, w = env.scenario, env.world
-    lam = np.array([a.arrival_rate for a in sc.areas])
-    load = lam[None] * sc.epoch_slots + env.queued_tasks()[3].sum(axis=2)   # (E, M)
-    d = np.linalg.norm(env.pos[:, :, None] - w.area_xy[None, None], axis=-1)
-    missed = lam * np.maximum(d - w.area_r, 0.0) / (w.speed * sc.slot_s)   # (E, U, M)
-    k = np.arange(env.n_agents)
-    value = load[:, None, :, None] / (k + 1.0) - missed[..., None]          # (E, U, M, U)
-    return _match(env, value, places=env.n_agents)
-
-
+# --- LB-RBO ---------------------------------------------------------------------------------
 def lb_rbo_offloader(env: BatchedEnv, step: Step) -> np.ndarray:
     """Each UAV sends its tasks one by one to the allowed node with the least expected
-    completion time: the node's backlog at the slot start, plus this UAV's own earlier choices
-    in the slot, plus the upload (its own uploads to that node share the bandwidth) and service.
-    It cannot see the other UAVs' choices in the same slot (model.md §9)."""
+    completion time (Eq. 19-20): the node's remaining work at the slot start, plus the compute
+    of this UAV's own earlier choices there in the slot, plus the task's upload (its own
+    uploads to that node share the bandwidth) and compute. It cannot see the other UAVs'
+    choices in the same slot (model.md §9)."""
     v = env.slot_view()
     sc = env.scenario
     E, U, K, D = env.n_envs, env.n_agents, env.k_pull, env.n_dest
@@ -168,7 +127,7 @@ def lb_rbo_offloader(env: BatchedEnv, step: Step) -> np.ndarray:
         act = v.active[:, :, j]
         out[:, :, j] = np.where(act, choice, 0)
         pick = (e_i[act], u_i[act], choice[act])
-        extra[pick] += upload[pick] + v.bits[:, :, j][act] * sc.task.cycles_per_bit / hz[pick]
+        extra[pick] += v.bits[:, :, j][act] * sc.task.cycles_per_bit / hz[pick]   # compute only
         n_up[pick] += ~own[pick]
     return out
 
@@ -234,34 +193,20 @@ def coord_greedy(env: BatchedEnv, step: Step) -> np.ndarray:
     return out
 
 
-# --- the method table -------------------------------------------------------------------------
-SANITY = {"all-local": all_local, "all-tbs": all_nearest_tbs, "all-abs": all_abs}
-ASSIGNERS = {"gm-sp": nearest_area, "mu-so": mu_so_assigner, "lb-rbo": lb_rbo_assigner}
-METHODS = ("gm-sp", "mu-so", "lb-rbo", "vcg+lb-rbo", "all-local", "all-tbs", "all-abs",
-           "random", "random-mix", "coord-greedy", "happo", "dhappo")
-
-
-def make_method(name: str, params: Params, seed: int = 0) -> tuple[object, Offloader | None]:
-    """(assigner, offloader) of a method by name; learned methods return offloader None
-    (their offloader comes from a checkpoint: lain.marl.load_policy)."""
-    b = params.baselines
-    if name == "gm-sp":
-        return "gm-sp", all_local
-    if name == "mu-so":
-        return "mu-so", MuSoOffloader(params.scenario.task.size_mean_mbit * 1e6,
-                                      b.mu_so.tbs_distance_m)
-    if name == "lb-rbo":
-        return "lb-rbo", lb_rbo_offloader
-    if name == "vcg+lb-rbo":
-        return "vcg", lb_rbo_offloader
-    if name in SANITY:
-        return "vcg", SANITY[name]
-    if name == "random":
-        return "vcg", RandomMasked(seed)
-    if name == "random-mix":                    # p chosen on validation episodes of this setting
-        return "vcg", RandomMix(best_mix_p(params)[0], seed)
-    if name == "coord-greedy":                  # centralised reference, not a competitor
-        return "vcg", coord_greedy
-    if name in ("happo", "dhappo"):
-        return "vcg", None
-    raise ValueError(f"method: unknown {name!r}; allowed: {', '.join(METHODS)}")
+# --- naive earliest finish: what coord-greedy's counting is compared with ----------------------
+def naive_earliest_finish(env: BatchedEnv, step: Step) -> np.ndarray:
+    """Each task to the allowed destination with the earliest finish given only the slot-start
+    backlog: t0 + W_n + d / (B se) + c d / f_n, as if it were the only upload (nothing counted:
+    every UAV herds to the same best node). For the comparison with coord-greedy only."""
+    v = env.slot_view()
+    sc = env.scenario
+    E, U, K, D = env.n_envs, env.n_agents, env.k_pull, env.n_dest
+    node = np.broadcast_to(v.dest_node, (E, U, D))
+    own = np.arange(U)[None, :, None] == node
+    work = np.take_along_axis(np.broadcast_to(v.work_s[:, None, :], (E, U, env.n_nodes)), node, 2)
+    se = np.take_along_axis(v.se, node, axis=2)
+    bits = v.bits[..., None]                                                 # (E, U, K, 1)
+    upload = np.where(own[:, :, None], 0.0, bits / (sc.channel.bandwidth_hz * se[:, :, None]))
+    finish = work[:, :, None] + upload + bits * sc.task.cycles_per_bit / v.node_hz[node][:, :, None]
+    finish = np.where(v.avail[:, :, None], finish, np.inf)
+    return np.where(v.active, finish.argmin(axis=-1), 0).astype(np.int64)

@@ -81,7 +81,8 @@ def bench_env(repeats: int = 3, slots: int = 100) -> dict:
 
 def bench_auction(repeats: int = 15) -> dict:
     """Time of one estimation + vcg round (with prices) at (U, M) = (6,4), (50,10), (200,20)."""
-    from lain.auction import place_values, estimate, vcg
+    from lain.assigners import estimate, place_values
+    from lain.auction import vcg
 
     rng = np.random.default_rng(0)
     rows = []
@@ -125,6 +126,31 @@ def _print(result: dict) -> None:
             print(f"{k}: {v:.2f}" if isinstance(v, float) else f"{k}: {v}")
 
 
+def bench_bound(repeats: int = 3) -> dict:
+    """Time to build and solve the bound (both LPs) for one default-scenario episode (seed
+    1000, vcg + LB-RBO's offloader), median of `repeats`: pull="fifo" (the default), pull="any",
+    and fifo with the bandwidth terms (one run)."""
+    from lain.bounds import _episode_lp
+    from lain.config import load_params
+    from lain.evaluate import evaluate
+    params = load_params()
+    env = evaluate("vcg+lb-rbo", params, episodes=1, seed=params.evaluation.seed,
+                   ledger=True).attrs["env"]
+    led, ins = env.ledger(), env.inside_counts()
+    rows = []
+    for pull, bw, rep in (("fifo", False, repeats), ("any", False, repeats), ("fifo", True, 1)):
+        times, b = [], None
+        for _ in range(rep):
+            t = time.perf_counter()
+            b = _episode_lp(led, ins, env, pull, bw)
+            times.append(time.perf_counter() - t)
+        rows.append({"pull": pull, "bandwidth": bw, "tasks": len(led), "lp_vars": b.n_vars,
+                     "lp_rows": b.n_rows, "lp_nnz": b.nnz, "bound_tasks": b.tasks,
+                     "seconds": statistics.median(times)})
+    return {"bench": "bound", "machine": _machine(), "rows": rows,
+            "achieved_lb_rbo": int((led.status == "succeeded").sum())}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m lain.bench", description=__doc__)
     ap.add_argument("what", choices=["env", "auction", "train", "bound"])
@@ -137,7 +163,6 @@ def main(argv=None) -> int:
     elif args.what == "train":
         result = bench_train(args.json)
     else:
-        from lain.bounds import bench_bound
         result = bench_bound()
     if args.json:
         print(json.dumps(result))

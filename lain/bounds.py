@@ -92,7 +92,6 @@ Size and time on a default episode: `python -m lain.bench bound` (the README's b
 """
 from __future__ import annotations
 
-import statistics
 import time
 from dataclasses import dataclass
 
@@ -102,7 +101,7 @@ import scipy.sparse as sp
 from scipy.optimize import linprog
 
 __all__ = ["LPBound", "completion_lp", "fifo_dispatch_slots", "episode_bounds",
-           "evaluate_with_bound", "bench_bound", "naive_earliest_finish", "compare_greedy"]
+           "evaluate_with_bound", "station_se_max"]
 
 _EPS = 1e-9                       # seconds: slack for float round-off in the feasibility tests
 
@@ -293,16 +292,12 @@ def station_se_max(scenario, world) -> np.ndarray:
     the elevation angle, the NLoS excess being the larger, zeta_NL >= zeta_L), so the disc's
     point nearest to the station has the best channel. Where zeta_NL < zeta_L this argument
     fails and the ABS gets +inf (no upload term)."""
-    from lain.channel import abs_path_loss_db, db_to_linear, ground_gain, spectral_efficiency
+    from lain.channel import spectral_efficiency, station_gain
     ch, B = scenario.channel, scenario.n_tbs
     st = world.station_xyz
     hor = np.linalg.norm(world.area_xy[:, None] - st[None, :, :2], axis=-1)
     hor = np.maximum(hor - world.area_r[:, None], 0.0)
-    dz = st[None, :, 2] - scenario.uav_altitude_m
-    gain = np.empty(hor.shape)
-    gain[:, :B] = ground_gain(np.hypot(hor[:, :B], dz[:, :B]), ch.g0_db)
-    gain[:, B] = db_to_linear(-abs_path_loss_db(hor[:, B], dz[:, B], ch.carrier_hz, ch.los_a,
-                                                ch.los_b, ch.zeta_los_db, ch.zeta_nlos_db))
+    gain = station_gain(hor, st[:, 2] - scenario.uav_altitude_m, ch, B)
     se = spectral_efficiency(ch.tx_power_w, gain, world.noise_w)
     if ch.zeta_nlos_db < ch.zeta_los_db:
         se[:, B] = np.inf
@@ -388,72 +383,3 @@ def evaluate_with_bound(method: str, params, episodes: int = 8, seed: int = 0,
     out = df.merge(b[cols], on=["env", "episode"], how="left")
     out.attrs["env"] = env
     return out
-
-
-def bench_bound(repeats: int = 3) -> dict:
-    """Time to build and solve the bound (both LPs) for one default-scenario episode (seed
-    1000, vcg + LB-RBO's offloader), median of `repeats`: pull="fifo" (the default), pull="any",
-    and fifo with the bandwidth terms (one run)."""
-    from lain.bench import _machine
-    from lain.config import load_params
-    from lain.evaluate import evaluate
-    params = load_params()
-    env = evaluate("vcg+lb-rbo", params, episodes=1, seed=params.evaluation.seed,
-                   ledger=True).attrs["env"]
-    led, ins = env.ledger(), env.inside_counts()
-    rows = []
-    for pull, bw, rep in (("fifo", False, repeats), ("any", False, repeats), ("fifo", True, 1)):
-        times, b = [], None
-        for _ in range(rep):
-            t = time.perf_counter()
-            b = _episode_lp(led, ins, env, pull, bw)
-            times.append(time.perf_counter() - t)
-        rows.append({"pull": pull, "bandwidth": bw, "tasks": len(led), "lp_vars": b.n_vars,
-                     "lp_rows": b.n_rows, "lp_nnz": b.nnz, "bound_tasks": b.tasks,
-                     "seconds": statistics.median(times)})
-    return {"bench": "bound", "machine": _machine(), "rows": rows,
-            "achieved_lb_rbo": int((led.status == "succeeded").sum())}
-
-
-# --- the README's greedy comparison --------------------------------------------------------------
-def naive_earliest_finish(env, step) -> np.ndarray:
-    """Each task to the allowed destination with the earliest finish given only the slot-start
-    backlog: t0 + W_n + d / (B se) + c d / f_n, as if it were the only upload (nothing counted:
-    every UAV herds to the same best node). For the comparison with coord-greedy only."""
-    v = env.slot_view()
-    sc = env.scenario
-    E, U, K, D = env.n_envs, env.n_agents, env.k_pull, env.n_dest
-    node = np.broadcast_to(v.dest_node, (E, U, D))
-    own = np.arange(U)[None, :, None] == node
-    work = np.take_along_axis(np.broadcast_to(v.work_s[:, None, :], (E, U, env.n_nodes)), node, 2)
-    se = np.take_along_axis(v.se, node, axis=2)
-    bits = v.bits[..., None]                                                 # (E, U, K, 1)
-    upload = np.where(own[:, :, None], 0.0, bits / (sc.channel.bandwidth_hz * se[:, :, None]))
-    finish = work[:, :, None] + upload + bits * sc.task.cycles_per_bit / v.node_hz[node][:, :, None]
-    finish = np.where(v.avail[:, :, None], finish, np.inf)
-    return np.where(v.active, finish.argmin(axis=-1), 0).astype(np.int64)
-
-
-def compare_greedy(params=None, episodes: int = 8, seed: int = 1000, pull: str = "fifo",
-                   methods=("coord-greedy", "naive-earliest-finish", "vcg+lb-rbo", "lb-rbo",
-                            "all-local", "random")) -> pd.DataFrame:
-    """Mean completion of coord-greedy, naive earliest-finish (vcg assigner) and other methods
-    of lain.baselines on the same episodes, each beside the mean bound of its own episodes."""
-    from lain.baselines import make_method
-    from lain.config import load_params
-    from lain.env import BatchedEnv
-    from lain.evaluate import run
-    params = params or load_params()
-    rows = []
-    for name in methods:
-        assigner, off = (("vcg", naive_earliest_finish) if name == "naive-earliest-finish"
-                         else make_method(name, params, seed))
-        env = BatchedEnv(params.scenario, n_envs=episodes, seed=seed, assigner=assigner,
-                         ledger=True)
-        run(env, off)
-        b = episode_bounds(env, pull)
-        rows.append({"method": name, "completion_ratio": b.completion_ratio.mean(),
-                     "completion_sd": b.completion_ratio.std(),
-                     "bound_completion_ratio": b.bound_completion_ratio.mean(),
-                     "gap": b.gap.mean(), "episodes": episodes, "seed": seed})
-    return pd.DataFrame(rows)

@@ -21,10 +21,10 @@ import sys
 import pandas as pd
 import yaml
 
-from lain.baselines import RandomMix, best_mix_p, make_method
+from lain.baselines import RandomMix, best_mix_p
 from lain.config import Params, load_params
-from lain.env import BatchedEnv
-from lain.evaluate import run
+from lain.env import BatchedEnv, run
+from lain.methods import make_method
 
 FIXED = ("all-local", "all-tbs", "all-abs")
 HEURISTICS = ("gm-sp", "mu-so", "lb-rbo", "vcg+lb-rbo")

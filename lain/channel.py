@@ -44,3 +44,19 @@ def spectral_efficiency(tx_power_w: float, gain, noise_w: float) -> np.ndarray:
 def rate_bps(bandwidth_hz, tx_power_w: float, gain, noise_w: float) -> np.ndarray:
     """Eq. 10 / 12: R = B log2(1 + P G / N)."""
     return np.asarray(bandwidth_hz, dtype=float) * spectral_efficiency(tx_power_w, gain, noise_w)
+
+
+def station_gain(horizontal_m, height_diff_m, channel, n_tbs: int) -> np.ndarray:
+    """Channel gain to the stations, the one place it is computed: (..., B + 1) from horizontal
+    distances (..., B + 1) and height differences (B + 1,) to the B TBSs (Eq. 11, G0 d^-2 at the
+    3-D distance) and the ABS (last; Eq. 9, 10^(-xi / 10)). `channel` is the scenario's
+    `Channel` (g0_db, carrier_hz, los_a, los_b, zeta_los_db, zeta_nlos_db)."""
+    hor = np.asarray(horizontal_m, dtype=float)
+    dz = np.asarray(height_diff_m, dtype=float)
+    B = n_tbs
+    gain = np.empty(hor.shape)
+    gain[..., :B] = ground_gain(np.hypot(hor[..., :B], dz[..., :B]), channel.g0_db)
+    gain[..., B] = db_to_linear(-abs_path_loss_db(
+        hor[..., B], dz[..., B], channel.carrier_hz, channel.los_a, channel.los_b,
+        channel.zeta_los_db, channel.zeta_nlos_db))
+    return gain

@@ -11,9 +11,11 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
+from lain.methods import figure_methods, get
 from lain.plots import mean_ci
 
-BASELINES = ("gm-sp", "mu-so", "lb-rbo", "happo")
+# What D-HAPPO is compared with in the claims: the paper's baselines drawn in Figs. 5-7, and HAPPO.
+BASELINES = tuple(m for m in figure_methods() if get(m).kind == "baseline") + ("happo",)
 
 
 @dataclass

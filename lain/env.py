@@ -13,23 +13,21 @@ All episodes have the same length and end together; a finished episode resets it
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Union
+from typing import Union
 
 import numpy as np
 import pandas as pd
 
-from lain.channel import abs_path_loss_db, db_to_linear, ground_gain, spectral_efficiency
+from lain.assigners import Assigner, nearest_area, resolve_assigner
+from lain.channel import ground_gain, spectral_efficiency, station_gain
 from lain.config import Scenario
 from lain.world import TaskDraw, World, draw_tasks
 
-__all__ = ["BatchedEnv", "Step", "SlotView", "STATUS", "Assigner", "nearest_area"]
+__all__ = ["BatchedEnv", "Step", "SlotView", "STATUS", "Assigner", "nearest_area", "run", "obs_layout"]
 
 # Task states; WAITING becomes EXPIRED or PENDING when the episode ends.
 WAITING, SUCCEEDED, LATE, EXPIRED, PENDING = range(5)
 STATUS = ("waiting", "succeeded", "late", "expired", "pending")
-
-Assigner = Callable[["BatchedEnv"], np.ndarray]   # env -> target area per (env, UAV)
-
 
 @dataclass
 class Step:
@@ -57,43 +55,66 @@ class SlotView:
     pos: np.ndarray          # (E, U, 2)
 
 
-def nearest_area(env: "BatchedEnv") -> np.ndarray:
-    """Each UAV to the area whose centre is nearest (GM-SP's assignment)."""
-    d = np.linalg.norm(env.pos[:, :, None, :] - env.world.area_xy[None, None], axis=-1)
-    return d.argmin(axis=-1)
+def _layout(widths) -> dict[str, slice]:
+    out, c = {}, 0
+    for name, n in widths:
+        out[name] = slice(c, c + n)
+        c += n
+    return out
 
 
-def resolve_assigner(name_or_fn: Union[str, Assigner, None], scenario: Scenario) -> Assigner:
-    if callable(name_or_fn):
-        return name_or_fn
-    name = scenario.assigner if name_or_fn is None else name_or_fn
-    if name in ("nearest", "gm-sp"):
-        return nearest_area
-    if name in ("vcg", "paper-greedy"):
-        from lain.auction import make_auction_assigner
-        return make_auction_assigner(name, scenario)
-    if name in ("mu-so", "lb-rbo"):
-        from lain.baselines import ASSIGNERS
-        return ASSIGNERS[name]
-    raise ValueError(f"assigner: unknown {name!r}; allowed: vcg, paper-greedy, nearest, gm-sp,"
-                     " mu-so, lb-rbo, or a callable env -> (n_envs, n_uavs) areas")
+def obs_layout(n_areas: int, n_dest: int, k_pull: int) -> dict[str, slice]:
+    """The named parts of an agent's observation, in order (the one place it is written):
+    position (x, y) / region; inside its assigned area; t / T; its area's valid waiting tasks /
+    k_pull; assigned area one-hot (M); per destination: usable (the mask), log2(1 + SNR) / 20
+    (0 for local), the node's remaining work W / tau capped at 10; per task slot: present,
+    size / max size, time to deadline / (tau x max relative deadline). The critic's state is
+    every agent's observation, then every node's W / tau, every area's waiting tasks / k_pull
+    and t / T (`BatchedEnv.state_layout`)."""
+    return _layout([("position", 2), ("inside", 1), ("time", 1), ("area_waiting", 1),
+                    ("area", n_areas), ("dest_usable", n_dest), ("dest_se", n_dest),
+                    ("dest_work", n_dest), ("task_present", k_pull), ("task_size", k_pull),
+                    ("task_slack", k_pull)])
+
+
+def run(env: "BatchedEnv", offloader, progress: bool = False, episode: int = 0) -> pd.DataFrame:
+    """One episode of every env in the batch with `offloader` ((env, step) -> actions): episode
+    number `episode` (default 0, so repeated calls, on any env of the same scenario and seed,
+    play the same episodes). Returns that episode's metrics rows (one per env)."""
+    from tqdm.auto import tqdm
+    step = env.reset(episode)
+    for _ in tqdm(range(env.scenario.slots), disable=not progress, desc="evaluate", leave=False):
+        step = env.step(offloader(env, step))
+    return env.metrics().tail(env.n_envs).reset_index(drop=True)   # the episode just played
 
 
 class BatchedEnv:
     """n_envs episodes of one scenario. See the module docstring for a slot's order of events."""
 
     def __init__(self, scenario: Scenario, n_envs: int = 1, seed: int = 0,
-                 assigner: Union[str, Assigner, None] = None, ledger: bool = False):
+                 assigner: Union[str, Assigner, None] = None, ledger: bool = False,
+                 masked: str = "raise"):
+        """masked: what a masked destination in `actions` does. "raise" (default): ValueError
+        naming the env, UAV, task slot and the allowed destinations. "local": the choice is
+        replaced by 0 (local, always allowed) and counted per (env, UAV) in `masked_replaced`
+        (empty task slots included: they allow only 0). The PettingZoo wrapper uses "local"."""
         if n_envs < 1:
             raise ValueError(f"n_envs: must be >= 1, got {n_envs}")
+        if masked not in ("raise", "local"):
+            raise ValueError(f"masked: must be 'raise' or 'local', got {masked!r}")
+        self.masked = masked
         self.scenario = sc = scenario
         self.world = World.from_scenario(sc)
         self.n_envs, self.seed, self.keep_ledger = int(n_envs), int(seed), bool(ledger)
         self.assigner = resolve_assigner(assigner, sc)
         self.n_agents, self.k_pull, self.n_dest = sc.n_uavs, sc.k_pull, sc.n_dest
         self.n_areas, self.n_nodes = sc.n_areas, sc.n_nodes
-        self.obs_dim = 5 + self.n_areas + 3 * self.n_dest + 3 * self.k_pull
-        self.state_dim = self.n_agents * self.obs_dim + self.n_nodes + self.n_areas + 1
+        self.obs_layout = obs_layout(self.n_areas, self.n_dest, self.k_pull)
+        self.obs_dim = self.obs_layout["task_slack"].stop
+        self.state_layout = _layout([("observations", self.n_agents * self.obs_dim),
+                                     ("node_work", self.n_nodes), ("area_waiting", self.n_areas),
+                                     ("time", 1)])
+        self.state_dim = self.state_layout["time"].stop
         self.episode = -1
         self._metrics: list[pd.DataFrame] = []
         self._ledgers: list[pd.DataFrame] = []
@@ -102,7 +123,13 @@ class BatchedEnv:
         self._slack_norm = sc.slot_s * sc.task.deadline_slots_max
 
     # --- episode boundaries ---------------------------------------------------------------
-    def reset(self) -> Step:
+    def reset(self, episode: int | None = None) -> Step:
+        """Start an episode of every env: the next one, or episode number `episode` (episodes
+        are drawn per (seed, env index, episode), so the same number gives the same episodes)."""
+        if episode is not None:
+            if episode < 0:
+                raise ValueError(f"episode: must be >= 0, got {episode}")
+            self.episode = int(episode) - 1
         self._start_episode()
         return self._observe(np.zeros((self.n_envs, self.n_agents), np.float32),
                              np.zeros(self.n_envs, bool))
@@ -201,11 +228,21 @@ class BatchedEnv:
             raise ValueError(f"actions: expected shape {shape}, got {a.shape}")
         if not np.issubdtype(a.dtype, np.integer):
             raise ValueError(f"actions: expected integers, got {a.dtype}")
-        chosen = a.reshape(-1)[self._act_idx].astype(np.int64)
-        if chosen.size and (chosen.min() < 0 or chosen.max() >= self.n_dest):
+        if a.size and (a.min() < 0 or a.max() >= self.n_dest):
             raise ValueError(f"actions: destinations must be in [0, {self.n_dest})")
-        if not self._avail.reshape(-1)[self._act_eu * self.n_dest + chosen].all():
-            raise ValueError("actions: a masked destination was chosen for a real task")
+        if self.masked == "local":
+            allowed = np.take_along_axis(self._mask, a[..., None].astype(np.int64), axis=3)[..., 0]
+            self.masked_replaced = (~allowed).sum(axis=2)
+            a = np.where(allowed, a, 0)
+        chosen = a.reshape(-1)[self._act_idx].astype(np.int64)
+        ok = self._avail.reshape(-1)[self._act_eu * self.n_dest + chosen]
+        if not ok.all():
+            i = self._act_idx[np.flatnonzero(~ok)[0]]
+            e, u, j = np.unravel_index(i, shape)
+            allowed = np.flatnonzero(self._mask[e, u, j]).tolist()
+            raise ValueError(f"actions: env {e}, UAV {u}, task slot {j} at slot {self.t}: "
+                             f"destination {a[e, u, j]} is masked (allowed: {allowed}); "
+                             "BatchedEnv(..., masked='local') replaces masked choices by local")
         return chosen
 
     def _dispatch(self, chosen: np.ndarray) -> np.ndarray:
@@ -477,10 +514,7 @@ class BatchedEnv:
         dz = st[None, None, :, 2] - sc.uav_altitude_m
         gain = np.empty((envs.size, U, self.n_nodes))
         gain[:, :, :U] = ground_gain(d_uu, ch.g0_db)
-        gain[:, :, U:U + B] = ground_gain(np.hypot(hor[..., :B], dz[..., :B]), ch.g0_db)
-        gain[:, :, U + B] = db_to_linear(-abs_path_loss_db(
-            hor[..., B], dz[..., B], ch.carrier_hz, ch.los_a, ch.los_b, ch.zeta_los_db,
-            ch.zeta_nlos_db))
+        gain[:, :, U:] = station_gain(hor, dz, ch, B)
         if self._se is None:
             self._se = np.empty((self.n_envs, U, self.n_nodes))
             self._avail = np.ones((self.n_envs, U, self.n_dest), bool)
@@ -492,40 +526,38 @@ class BatchedEnv:
 
     # --- observation ------------------------------------------------------------------------
     def _observe(self, reward: np.ndarray, done: np.ndarray) -> Step:
-        """Per-agent features, scaled to about [0, 1] (README, "Observation")."""
+        """Per-agent features, scaled to about [0, 1] (`obs_layout`; README, "Observation")."""
         sc, w = self.scenario, self.world
-        E, U, M, K, D = self.n_envs, self.n_agents, self.n_areas, self.k_pull, self.n_dest
+        E, U, K, D = self.n_envs, self.n_agents, self.k_pull, self.n_dest
         tau = sc.slot_s
         # obs lives inside the state buffer (state = all observations + global extras).
         state = np.empty((E, self.state_dim), np.float32)
-        n_obs = U * self.obs_dim
-        obs = state[:, :n_obs].reshape(E, U, self.obs_dim)
-        obs[:, :, 0:2] = self.pos / sc.region_m                       # own position
-        obs[:, :, 2] = self.inside()                                  # inside assigned area
-        obs[:, :, 3] = self.t / sc.slots                              # time fraction
-        obs[:, :, 4] = np.take_along_axis(self._queue_len, self.target, axis=1) / K
-        c = 5
-        obs[:, :, c:c + M] = self._eye_m[self.target]                 # assigned area
-        c += M
-        obs[:, :, c:c + D] = self._avail                              # destination usable
-        c += D
+        L, G = self.obs_layout, self.state_layout
+        obs = state[:, G["observations"]].reshape(E, U, self.obs_dim)
+        obs[:, :, L["position"]] = self.pos / sc.region_m
+        obs[:, :, L["inside"]] = self.inside()[..., None]
+        obs[:, :, L["time"]] = self.t / sc.slots
+        obs[:, :, L["area_waiting"]] = np.take_along_axis(self._queue_len, self.target,
+                                                          axis=1)[..., None] / K
+        obs[:, :, L["area"]] = self._eye_m[self.target]
+        obs[:, :, L["dest_usable"]] = self._avail
         se = np.take_along_axis(self._se, np.broadcast_to(w.dest_node, (E, U, D)), axis=2)
         se[:, :, 0] = 0.0                                             # local: no link
-        obs[:, :, c:c + D] = se / 20.0                                # log2(1 + SNR) / 20
-        c += D
-        obs[:, :, c:c + D] = np.minimum(self.work[:, w.dest_node] / tau, 10.0)  # node W / tau
-        c += D
+        obs[:, :, L["dest_se"]] = se / 20.0
+        obs[:, :, L["dest_work"]] = np.minimum(self.work[:, w.dest_node] / tau, 10.0)
         task = np.zeros((3, E * U * K), np.float32)
-        task[0, self._act_idx] = 1.0                                  # task present
-        task[1, self._act_idx] = self._act_bits / self._size_norm     # task size
+        task[0, self._act_idx] = 1.0
+        task[1, self._act_idx] = self._act_bits / self._size_norm
         task[2, self._act_idx] = (self._act_deadline - self.t * tau) / self._slack_norm
-        obs[:, :, c:] = task.reshape(3, E, U, K).transpose(1, 2, 0, 3).reshape(E, U, 3 * K)
-        N = self.n_nodes
-        state[:, n_obs:n_obs + N] = np.minimum(self.work / tau, 10.0)   # every node's W / tau
-        state[:, n_obs + N:n_obs + N + M] = self._queue_len / K       # every area's queue
-        state[:, -1] = self.t / sc.slots
+        task = task.reshape(3, E, U, K)
+        for i, name in enumerate(("task_present", "task_size", "task_slack")):
+            obs[:, :, L[name]] = task[i]
+        state[:, G["node_work"]] = np.minimum(self.work / tau, 10.0)
+        state[:, G["area_waiting"]] = self._queue_len / K
+        state[:, G["time"]] = self.t / sc.slots
         mask = self._active[..., None] & self._avail[:, :, None, :]
         mask[..., 0] = True                                           # local is always allowed
+        self._mask = mask
         return Step(obs, state, mask, self._active, reward, done)
 
     # --- results -----------------------------------------------------------------------------

@@ -1,7 +1,8 @@
-"""Any method on any scenario -> a tidy DataFrame of episode metrics.
+"""Any method, or your own offloader, on any scenario -> a tidy DataFrame of episode metrics.
 
 Every method is evaluated on the same episodes for a given (scenario, episodes, seed): the
 env's randomness is drawn per (seed, env index, episode) and does not depend on actions.
+`run` (from lain.env) plays one episode of a batch with an offloader.
 """
 from __future__ import annotations
 
@@ -11,41 +12,44 @@ import numpy as np
 import pandas as pd
 from tqdm.auto import tqdm
 
-from lain.baselines import make_method
 from lain.config import Params
-from lain.env import BatchedEnv
+from lain.env import BatchedEnv, run
+from lain.methods import make_method, names
 
 
-def run(env: BatchedEnv, offloader, progress: bool = False) -> pd.DataFrame:
-    """One episode of every env in the batch with `offloader`; returns the metrics rows."""
-    step = env.reset()
-    for _ in tqdm(range(env.scenario.slots), disable=not progress, desc="evaluate", leave=False):
-        step = env.step(offloader(env, step))
-    return env.metrics()
-
-
-def evaluate(method: str, scenario: Params, episodes: int = 8, seed: int = 0,
+def evaluate(method, scenario: Params, episodes: int = 8, seed: int = 0,
              checkpoint: str | Path | None = None, ledger: bool = False,
-             progress: bool = False) -> pd.DataFrame:
+             progress: bool = False, assigner=None) -> pd.DataFrame:
     """Metrics of `method` over `episodes` episodes (one batch) of the scenario in `scenario`.
 
-    `scenario` is the full Params (the baselines' thresholds live beside the scenario).
-    Learned methods (happo, dhappo) need `checkpoint`. With ledger=True the env keeps the
-    per-task ledger (returned in `df.attrs["env"]`, for bounds and checks).
+    `method` is a registered name (lain.methods) or your own offloader, a callable
+    `(env, step) -> actions` of shape (n_envs, n_uavs, k_pull); `assigner` (a name of
+    lain.assigners.ASSIGNERS or a callable env -> areas) overrides the method's assigner, and
+    defaults to the scenario's (`vcg`) for a callable. Every method is played on the same
+    episodes for the same (scenario, episodes, seed). `scenario` is the full Params (the
+    baselines' thresholds live beside the scenario). Learned methods (happo, dhappo) need
+    `checkpoint`. With ledger=True the env keeps the per-task ledger (returned in
+    `df.attrs["env"]`, for bounds and checks). The `method` column holds the name, or the
+    callable's `__name__` (its class name for an object).
     """
     if not isinstance(scenario, Params):
         raise TypeError("evaluate: pass the full Params (lain.config.load_params()), not a "
                         f"{type(scenario).__name__}: the baselines' parameters live there")
     params = scenario
-    assigner, offloader = make_method(method, params, seed)
-    if offloader is None:
-        if checkpoint is None:
-            raise ValueError(f"evaluate: method {method!r} needs a checkpoint")
-        from lain.marl import load_policy
-        offloader = load_policy(checkpoint)
-    env = BatchedEnv(params.scenario, n_envs=episodes, seed=seed, assigner=assigner,
-                     ledger=ledger)
-    df = run(env, offloader, progress).assign(method=method)
+    if callable(method):
+        offloader, name = method, getattr(method, "__name__", type(method).__name__)
+        own_assigner = None
+    else:
+        name = method
+        own_assigner, offloader = make_method(method, params, seed)
+        if offloader is None:
+            if checkpoint is None:
+                raise ValueError(f"evaluate: method {method!r} needs a checkpoint")
+            from lain.marl import load_policy
+            offloader = load_policy(checkpoint)
+    env = BatchedEnv(params.scenario, n_envs=episodes, seed=seed,
+                     assigner=assigner if assigner is not None else own_assigner, ledger=ledger)
+    df = run(env, offloader, progress).assign(method=name)
     df.attrs["env"] = env if ledger else None
     return df
 
@@ -63,7 +67,7 @@ def evaluate_sweep(params: Params, sweep: str, methods: list[str],
     for value, method in tqdm(jobs, desc=f"evaluate {sweep}", disable=not progress):
         p = params.sweep_setting(sweep, value)
         ckpt = (checkpoints or {}).get((method, value))
-        if method in ("happo", "dhappo") and ckpt is None:
+        if method in names("learned") and ckpt is None:
             continue
         df = evaluate(method, p, episodes=ev.episodes, seed=ev.seed, checkpoint=ckpt)
         frames.append(df.assign(sweep=sweep, x=value))

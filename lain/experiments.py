@@ -16,7 +16,6 @@ import yaml
 from lain.config import ConfigError, Params, load_params, with_overrides
 
 MODELS = Path("models")
-LEARNED = ("happo", "dhappo")
 
 
 def _slug(value: float) -> str:
@@ -119,7 +118,8 @@ def curve_groups(params: Params, models_dir: str | Path = MODELS):
     default setting, and the Fig. 4 panels: {panel: ["dhappo", <variants of the panel>]}."""
     models = Path(models_dir)
     seeds = params.experiments.seeds
-    curves = {m: _curves(models / m / "default", seeds) for m in LEARNED}
+    from lain.methods import names
+    curves = {m: _curves(models / m / "default", seeds) for m in sorted(names("learned"))}
     panels: dict[str, list[str]] = {p: ["dhappo"] for p in PANEL_KEY}
     for v in params.experiments.fig4_variants:
         curves[v] = _curves(models / "fig4" / v, seeds)
@@ -151,49 +151,48 @@ def setting_value(params: Params, sweep: str, setting: str) -> float:
 
 def evaluate_point(params: Params, sweep: str, setting: str, models_dir: str | Path = MODELS,
                    require_checkpoints: bool = True, with_references: bool = True):
-    """One point of a sweep: the five methods (+ coord-greedy and the upper bound), tidy.
+    """One point of a sweep: every method Figs. 5-7 draw (lain.methods.figure_methods), tidy.
 
     Learned methods are evaluated once per training seed's checkpoint, on the same evaluation
-    episodes as the baselines; their rows carry `train_seed`.
+    episodes as the baselines; their rows carry `train_seed`. The upper bound ("bound") is
+    computed on the coordinated greedy's episodes. with_references=False: baselines and
+    learned methods only.
     """
-    import pandas as pd
-
-    from lain.evaluate import evaluate
-
-    ev = params.evaluation
-    value = setting_value(params, sweep, setting)
-    p = params.sweep_setting(sweep, value)
-    tag = dict(sweep=sweep, x=value, setting=setting)
-    frames = [evaluate(m, p, ev.episodes, ev.seed).assign(**tag)
-              for m in ("gm-sp", "mu-so", "lb-rbo")]
-    for method in LEARNED:
-        for seed in params.experiments.seeds:
-            ckpt = Path(models_dir) / method / setting / str(seed) / "checkpoint.pt"
-            if not ckpt.exists():
-                if require_checkpoints:
-                    raise FileNotFoundError(f"evaluate: no checkpoint {ckpt}")
-                continue
-            frames.append(evaluate(method, p, ev.episodes, ev.seed, checkpoint=ckpt)
-                          .assign(train_seed=seed, **tag))
-    if with_references:
-        frames.append(reference_rows(p, ev.episodes, ev.seed).assign(**tag))
-    return pd.concat(frames, ignore_index=True)
-
-
-def reference_rows(params: Params, episodes: int, seed: int):
-    """coord-greedy's metrics, the upper bound's completion ratio as method "bound", and the
-    state-blind random mixture (its p chosen on the validation episodes of this setting)."""
     import numpy as np
     import pandas as pd
 
     from lain.bounds import evaluate_with_bound
     from lain.evaluate import evaluate
-    df = evaluate_with_bound("coord-greedy", params, episodes, seed)
-    bound = df[["env", "episode"]].assign(
-        method="bound", completion_ratio=df["bound_completion_ratio"],
-        energy_efficiency_bit_per_j=np.nan, avg_latency_s=np.nan)
-    return pd.concat([df, bound, evaluate("random-mix", params, episodes, seed)],
-                     ignore_index=True)
+    from lain.methods import figure_methods, get
+
+    ev = params.evaluation
+    value = setting_value(params, sweep, setting)
+    p = params.sweep_setting(sweep, value)
+    tag = dict(sweep=sweep, x=value, setting=setting)
+    frames = []
+    for name in figure_methods():
+        kind = get(name).kind
+        if kind == "learned":
+            for seed in params.experiments.seeds:
+                ckpt = Path(models_dir) / name / setting / str(seed) / "checkpoint.pt"
+                if not ckpt.exists():
+                    if require_checkpoints:
+                        raise FileNotFoundError(f"evaluate: no checkpoint {ckpt}")
+                    continue
+                frames.append(evaluate(name, p, ev.episodes, ev.seed, checkpoint=ckpt)
+                              .assign(train_seed=seed, **tag))
+        elif kind == "baseline" or with_references:
+            if name == "bound":
+                continue                                   # comes with coord-greedy below
+            if name == "coord-greedy" and "bound" in figure_methods():
+                df = evaluate_with_bound(name, p, ev.episodes, ev.seed)
+                bound = df[["env", "episode"]].assign(
+                    method="bound", completion_ratio=df["bound_completion_ratio"],
+                    energy_efficiency_bit_per_j=np.nan, avg_latency_s=np.nan)
+                frames += [df.assign(**tag), bound.assign(**tag)]
+            else:
+                frames.append(evaluate(name, p, ev.episodes, ev.seed).assign(**tag))
+    return pd.concat(frames, ignore_index=True)
 
 
 def sweep_results(params: Params, sweep: str, results_dir: str | Path = "results"):
@@ -211,3 +210,31 @@ def sweep_results(params: Params, sweep: str, results_dir: str | Path = "results
     print(f"no results in {Path(results_dir) / sweep}: drawing the heuristics only "
           "(run `dvc repro` for all methods)")
     return evaluate_sweep(params, sweep, ["gm-sp", "mu-so", "lb-rbo"], progress=False)
+
+
+# --- the README's greedy comparison ------------------------------------------------------------
+def compare_greedy(params=None, episodes: int = 8, seed: int = 1000, pull: str = "fifo",
+                   methods=("coord-greedy", "naive-earliest-finish", "vcg+lb-rbo", "lb-rbo",
+                            "all-local", "random")):
+    """Mean completion of coord-greedy, naive earliest-finish (vcg assigner) and other methods
+    of lain.baselines on the same episodes, each beside the mean bound of its own episodes."""
+    import pandas as pd
+
+    from lain.baselines import naive_earliest_finish
+    from lain.bounds import episode_bounds
+    from lain.env import BatchedEnv, run
+    from lain.methods import make_method
+    params = params or load_params()
+    rows = []
+    for name in methods:
+        assigner, off = (("vcg", naive_earliest_finish) if name == "naive-earliest-finish"
+                         else make_method(name, params, seed))
+        env = BatchedEnv(params.scenario, n_envs=episodes, seed=seed, assigner=assigner,
+                         ledger=True)
+        run(env, off)
+        b = episode_bounds(env, pull)
+        rows.append({"method": name, "completion_ratio": b.completion_ratio.mean(),
+                     "completion_sd": b.completion_ratio.std(),
+                     "bound_completion_ratio": b.bound_completion_ratio.mean(),
+                     "gap": b.gap.mean(), "episodes": episodes, "seed": seed})
+    return pd.DataFrame(rows)

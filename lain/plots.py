@@ -1,33 +1,36 @@
-"""Plot helpers shared by the figure notebooks; byte-stable PDF/PNG saving."""
+"""Plot helpers shared by the figure notebooks; byte-stable PDF/PNG saving.
+
+No backend is chosen here: Jupyter and papermill kernels use the inline backend (figures left
+open at the end of a cell are shown once, then closed), and a plain script keeps matplotlib's
+own choice (Agg where there is no display). `save` writes the files and leaves the figure open.
+"""
 from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
-import seaborn as sns  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+import seaborn as sns
+from matplotlib.ticker import FuncFormatter
 
 METRICS = {
-    "energy_efficiency_bit_per_j": "Energy efficiency (bit/J)",
+    "energy_efficiency_bit_per_j": "Energy efficiency (kbit/J)",
     "completion_ratio": "Task completion ratio",
     "avg_latency_s": "Average task latency (s)",
 }
-# One colour, marker, label and line style per method, fixed across figures.
-STYLE = {
-    "dhappo": ("tab:red", "o", "D-HAPPO (proposed)", "-"),
-    "happo": ("tab:blue", "s", "HAPPO", "-"),
-    "lb-rbo": ("tab:green", "^", "LB-RBO", "-"),
-    "mu-so": ("tab:purple", "v", "MU-SO", "-"),
-    "gm-sp": ("tab:brown", "x", "GM-SP", "-"),
-    "vcg+lb-rbo": ("tab:olive", "P", "VCG + LB-RBO offloading", "-"),
-    "coord-greedy": ("black", None, "coordinated greedy (reference)", "--"),
-    "bound": ("gray", None, "upper bound (reference)", "--"),
-    "random-mix": ("tab:gray", None, "random mixture (state-blind yardstick)", ":"),
-}
+# Display scale of a metric (the results stay in SI units): bit/J drawn as kbit/J.
+METRIC_SCALE = {"energy_efficiency_bit_per_j": 1e-3}
+# Display units of a sweep's x axis, by the unit its label ends with: (shown unit, scale).
+X_UNITS = {"(Hz)": ("(MHz)", 1e-6)}
+
+
+def style(method: str) -> tuple:
+    """(colour, marker, label, line style) of a method: its registration in lain.methods, the
+    one place a method's look is written; an unregistered name is drawn grey."""
+    from lain.methods import METHODS
+    m = METHODS.get(method)
+    return m.style if m is not None else ("gray", ".", method, "-")
 
 
 def setup() -> None:
@@ -47,38 +50,80 @@ def mean_ci(values: np.ndarray) -> tuple[float, float]:
     return float(v.mean()), float(stats.t.ppf(0.975, v.size - 1) * v.std(ddof=1) / np.sqrt(v.size))
 
 
-def sweep_panels(df: pd.DataFrame, x: str, xlabel: str, methods: list[str], title: str):
-    """Three panels (energy efficiency, completion, latency) vs `x`, mean and 95% interval."""
-    fig, axes = plt.subplots(1, 3, figsize=(12, 3.4))
+def x_units(xlabel: str) -> tuple[str, float]:
+    """The axis label and value scale a sweep's x values are drawn with: "Bandwidth (Hz)" is
+    drawn as "Bandwidth (MHz)" with the values x 1e-6; other labels unchanged (scale 1)."""
+    for unit, (shown, scale) in X_UNITS.items():
+        if xlabel.endswith(unit):
+            return xlabel[: -len(unit)] + shown, scale
+    return xlabel, 1.0
+
+
+def sweep_label(xlabel: str) -> str:
+    """The sweep's axis label for a title ("Heuristics vs ..."): display units, lower-case first
+    word, acronyms and units kept ("Number of UAVs" -> "the number of UAVs")."""
+    label = x_units(xlabel)[0]
+    first, _, rest = label.partition(" ")
+    if first.istitle():
+        first = first.lower()
+    label = f"{first} {rest}".strip()
+    return f"the {label}" if first == "number" else label
+
+
+def sweep_panels(df: pd.DataFrame, x: str, xlabel: str, methods: list[str], title: str, *,
+                 x_scale: float | None = None, legend_ncol: int = 4):
+    """Three panels (energy efficiency, completion, latency) vs `x`, mean and 95% interval.
+
+    The x values are drawn in the display units of `xlabel` (`x_units`; `x_scale` overrides the
+    scale) and the metrics in those of `METRICS` / `METRIC_SCALE`; `df` is not changed. One
+    legend for the row, below the panels, so that it hides no data."""
+    shown_xlabel, scale = x_units(xlabel)
+    if x_scale is not None:
+        scale = x_scale
+    fig, axes = plt.subplots(1, 3, figsize=(12, 4.0), layout="constrained")
+    handles: dict[str, object] = {}   # method -> a line drawn with data, for the legend
+    ticks = np.unique(np.asarray(df[x], float)) * scale   # the sweep's values, as drawn
+    ticks = ticks[np.isfinite(ticks)]
     for ax, (metric, label) in zip(axes, METRICS.items()):
+        yscale = METRIC_SCALE.get(metric, 1.0)
         for m in methods:
             d = df[df.method == m]
             if d.empty:
                 continue
             g = d.groupby(x)[metric].apply(lambda s: mean_ci(s.to_numpy()))
-            xs = np.array(g.index, float)
-            mu = np.array([v[0] for v in g.values])
-            hw = np.array([v[1] for v in g.values])
-            color, marker, name, ls = STYLE.get(m, ("gray", ".", m, "-"))
-            ax.plot(xs, mu, ls, color=color, marker=marker, label=name)
+            xs = np.array(g.index, float) * scale
+            mu = np.array([v[0] for v in g.values]) * yscale
+            hw = np.array([v[1] for v in g.values]) * yscale
+            color, marker, name, ls = style(m)
+            (line,) = ax.plot(xs, mu, ls, color=color, marker=marker, label=name)
             ax.fill_between(xs, mu - hw, mu + hw, color=color, alpha=0.15, linewidth=0)
-        ax.set_xlabel(xlabel)
+            if np.isfinite(mu).any():
+                handles.setdefault(m, line)
+        if 0 < ticks.size <= 12:                          # a tick at each swept value
+            ax.set_xticks(ticks)
+            ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+        ax.set_xlabel(shown_xlabel)
         ax.set_ylabel(label)
-    axes[0].legend(fontsize=7)
+    if handles:
+        shown = [m for m in methods if m in handles]
+        fig.legend([handles[m] for m in shown], [handles[m].get_label() for m in shown],
+                   loc="outside lower center", ncol=min(legend_ncol, len(shown)), fontsize=8,
+                   frameon=False)
     fig.suptitle(title)
-    fig.tight_layout()
     return fig
 
 
 def save(fig, path_stem: str | Path) -> list[Path]:
-    """Save PDF + PNG with no timestamps or tool versions, so rebuilds are byte-identical."""
+    """Save PDF + PNG with no timestamps or tool versions, so rebuilds are byte-identical.
+
+    The figure stays open: in a notebook it is shown at the end of the cell (inline backend),
+    once; close it with `plt.close(fig)` after an explicit `display(fig)`."""
     stem = Path(path_stem)
     stem.parent.mkdir(parents=True, exist_ok=True)
     out = [stem.with_suffix(".pdf"), stem.with_suffix(".png")]
     fig.savefig(out[0], metadata={"CreationDate": None, "ModDate": None, "Producer": None,
                                   "Creator": None})
     fig.savefig(out[1], metadata={"Software": None})
-    plt.close(fig)
     return out
 
 

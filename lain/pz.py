@@ -20,7 +20,8 @@ A missing agent in the ``actions`` dict means all-local. Values outside [0, n_de
 ValueError.
 
 Masked choices: a destination the mask forbids (e.g. from ``action_space(agent).sample()``
-without the mask) is replaced by 0 (local, always allowed) before the simulator sees it, and
+without the mask) is replaced by 0 (local, always allowed): the simulator's own rule with
+``BatchedEnv(..., masked="local")``, the one place it is implemented, and
 ``infos[agent]["masked_replaced"]`` counts those replacements in the agent's step (it is always
 present; callers that respect the mask always see 0). Replacements in empty slots do not
 change anything, but are counted too.
@@ -95,7 +96,7 @@ class IAGCNParallelEnv(ParallelEnv):
         self._started = False
 
     def _make(self, seed: int) -> BatchedEnv:
-        return BatchedEnv(self.scenario, n_envs=1, seed=seed, ledger=False)
+        return BatchedEnv(self.scenario, n_envs=1, seed=seed, ledger=False, masked="local")
 
     # --- spaces --------------------------------------------------------------------------
     # Built once: the same object on every call (pettingzoo's API test checks this).
@@ -144,13 +145,10 @@ class IAGCNParallelEnv(ParallelEnv):
             a[u] = act
         if a.min() < 0 or a.max() >= D:
             raise ValueError(f"actions: destinations must be in [0, {D})")
-        allowed = np.take_along_axis(cur.action_mask[0], a[..., None], axis=2)[..., 0]
-        replaced = ~allowed
-        a[replaced] = 0
-        nxt = self.batched.step(a[None])
+        nxt = self.batched.step(a[None])                   # masked choices -> local (the env's rule)
+        n_rep = self.batched.masked_replaced[0]
         done = bool(nxt.done[0])
         rewards = {ag: float(nxt.reward[0, u]) for u, ag in enumerate(self.possible_agents)}
-        n_rep = replaced.sum(axis=1)
         if done:
             # The simulator already started the next episode: keep its start for reset(), and
             # show the last observation of this episode (the one acted on).

@@ -40,7 +40,7 @@ class World:
         u = np.arange(U)[:, None]
         other = np.where(a - 1 < u, a - 1, a)           # skip u itself among the other UAVs
         dest_node = np.where(a == 0, u, np.where(a < U, other, a))
-        from lain.auction import energy_optimal_speed   # one definition of the cruise speed
+        from lain.energy import energy_optimal_speed   # one definition of the cruise speed
         f = sc.flight
         p_hov = sc.hover_power_w
         return cls(sc, area_xy, area_r, np.array(stations, dtype=float), node_hz, node_kappa,

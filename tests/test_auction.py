@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from lain.auction import auction_values, estimate, place_values
+from lain.assigners import auction_values, estimate, place_values
 from lain.config import with_overrides
 from lain.env import BatchedEnv
 

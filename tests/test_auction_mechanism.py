@@ -11,14 +11,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.optimize import minimize_scalar
 
-from lain.auction import (
-    GREEDY_COUNTEREXAMPLE,
-    energy_optimal_speed,
-    flight_energy_per_metre,
-    paper_greedy,
-    vcg,
-    vcg_assignment,
-)
+from lain.auction import GREEDY_COUNTEREXAMPLE, paper_greedy, vcg, vcg_assignment
+from lain.energy import energy_optimal_speed, flight_energy_per_metre
 
 TOL = 1e-9
 FAST = settings(max_examples=60, deadline=None)

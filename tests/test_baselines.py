@@ -2,7 +2,8 @@
 import numpy as np
 import pytest
 
-from lain.baselines import RandomMix, best_mix_p, make_method
+from lain.baselines import RandomMix, best_mix_p
+from lain.methods import make_method
 from lain.config import with_overrides
 from lain.env import BatchedEnv
 from lain.evaluate import run
@@ -42,10 +43,11 @@ def test_queued_tasks_and_the_observed_count_are_the_valid_waiting_tasks(params)
                 n = counts[e, m]
                 np.testing.assert_array_equal(bits[e, m, :n], env.tasks.size_bits[e, m, ref[e, m]])
                 np.testing.assert_array_equal(dl[e, m, :n], env.tasks.deadline_s[e, m, ref[e, m]])
-        obs_count = step.obs[:, :, 4] * K
+        obs_count = step.obs[:, :, env.obs_layout["area_waiting"]][..., 0] * K
         np.testing.assert_allclose(obs_count, np.take_along_axis(counts, env.target, 1),
                                    atol=1e-4)
-        state_count = step.state[:, U * env.obs_dim + env.n_nodes:][:, :M] * K
+        assert env.state_layout["area_waiting"].start == U * env.obs_dim + env.n_nodes
+        state_count = step.state[:, env.state_layout["area_waiting"]] * K
         np.testing.assert_allclose(state_count, counts, atol=1e-4)
     assert long_queue                                    # ... cut valid tasks off here
     b4 = env.queued_tasks(max_n=3)[0]

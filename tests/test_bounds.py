@@ -4,14 +4,14 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from lain.baselines import METHODS, make_method
+from lain.baselines import naive_earliest_finish
 from lain.bounds import (completion_lp, episode_bounds, evaluate_with_bound,
-                         fifo_dispatch_slots, naive_earliest_finish, station_se_max)
+                         fifo_dispatch_slots, station_se_max)
 from lain.config import with_overrides
-from lain.env import BatchedEnv
-from lain.evaluate import run
+from lain.env import BatchedEnv, run
+from lain.methods import METHODS, make_method
 
-NO_CHECKPOINT = [m for m in METHODS if m not in ("happo", "dhappo")]
+NO_CHECKPOINT = [m for m, spec in METHODS.items() if not spec.needs_checkpoint and m != "bound"]
 
 
 # --- the LP core on hand-made arrays --------------------------------------------------------

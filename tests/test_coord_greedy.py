@@ -4,8 +4,8 @@ import numpy as np
 import pandas as pd
 from hypothesis import given, settings, strategies as st
 
-from lain.baselines import METHODS, coord_greedy, make_method
-from lain.bounds import naive_earliest_finish
+from lain.baselines import coord_greedy, naive_earliest_finish
+from lain.methods import METHODS, make_method
 from lain.config import with_overrides
 from lain.env import BatchedEnv
 from lain.evaluate import run

@@ -302,3 +302,19 @@ def test_autoreset_and_step_contract(params):
         assert step.done.all() == (t == sc.slots - 1)
     assert len(env.metrics()) == 2 and env.episode == 1
     assert step.obs[:, :, 3].max() == 0.0                     # time fraction of the new episode
+
+
+def test_obs_layout_names_every_feature(params):
+    env = BatchedEnv(with_overrides(params, SMALL).scenario, n_envs=2, seed=1)
+    step = env.step(np.zeros((2, env.n_agents, env.k_pull), np.int64)) if env.reset() else None
+    L, G = env.obs_layout, env.state_layout
+    parts = list(L.values())
+    assert parts[0].start == 0 and parts[-1].stop == env.obs_dim
+    assert all(a.stop == b.start for a, b in zip(parts, parts[1:]))       # contiguous, in order
+    assert G["time"].stop == env.state_dim
+    np.testing.assert_allclose(step.obs[..., L["position"]], env.pos / 1000.0, rtol=1e-6)
+    np.testing.assert_allclose(step.obs[..., L["time"]], 1 / env.scenario.slots, rtol=1e-6)
+    np.testing.assert_array_equal(step.obs[..., L["task_present"]], step.active)
+    np.testing.assert_array_equal(step.obs[..., L["area"]].argmax(-1), env.target)
+    np.testing.assert_array_equal(step.state[:, G["observations"]].reshape(step.obs.shape),
+                                  step.obs)

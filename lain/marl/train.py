@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import math
 import multiprocessing
-import random
 import time
 from collections import defaultdict
 from concurrent.futures import ProcessPoolExecutor
@@ -90,15 +89,15 @@ class Runner:
         self.method, self.params, self.seed = method, params, seed
         self.cfg = cfg = params.training
         self.make_env = make_env or default_env_factory(params, seed)
-        torch.set_num_threads(cfg.torch_threads)
-        random.seed(seed)
-        np.random.seed(seed % 2 ** 32)
-        torch.manual_seed(seed)                          # network initialisation
         self._env = self.make_env(0)
         e = self._env
         self.sizes = Sizes(method, e.n_agents, e.obs_dim, e.state_dim, e.k_pull, e.n_dest,
                            cfg.hidden, cfg.activation, cfg.latent_dim, cfg.diffusion_steps)
-        self.algo = HAPPO(self.sizes, cfg, resolve_device(cfg.device))
+        # Network initialisation from the run's seed, without touching the process's RNG: every
+        # later draw uses the run's own generators below, so nothing global is read or changed.
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(seed)
+            self.algo = HAPPO(self.sizes, cfg, resolve_device(cfg.device))
         self.rng = np.random.default_rng(seed)           # agent order, minibatches
         self.gen = torch.Generator().manual_seed(seed)   # action sampling, diffusion noise
         self.update_idx, self.env_steps = 0, 0
@@ -166,8 +165,7 @@ class Runner:
     def state_dict(self) -> dict:
         return {"identity": run_identity(self.method, self.params, self.seed),
                 "sizes": asdict(self.sizes), "algo": self.algo.state_dict(),
-                "rng": {"numpy": self.rng.bit_generator.state, "torch": self.gen.get_state(),
-                        "torch_global": torch.get_rng_state(), "python": random.getstate()},
+                "rng": {"numpy": self.rng.bit_generator.state, "torch": self.gen.get_state()},
                 "update": self.update_idx, "env_steps": self.env_steps, "curve": self.curve}
 
     def save(self, path: str | Path) -> Path:
@@ -189,8 +187,6 @@ class Runner:
             rng = ck["rng"]
             self.rng.bit_generator.state = rng["numpy"]
             self.gen.set_state(rng["torch"])
-            torch.set_rng_state(rng["torch_global"])
-            random.setstate(rng["python"])
             self.update_idx, self.env_steps = int(ck["update"]), int(ck["env_steps"])
             self.curve = list(ck["curve"])
         except CheckpointError:
@@ -234,6 +230,7 @@ def train(method: str, params: Params, seed: int, out_dir: str | Path, *, progre
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     ckpt, curve_csv = out / "checkpoint.pt", out / "curve.csv"
+    torch.set_num_threads(cfg.torch_threads)         # process-wide: set here, at the entry point
     runner = Runner(method, params, seed, make_env)
     if ckpt.exists():
         runner.load(ckpt)

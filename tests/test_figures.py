@@ -1,0 +1,109 @@
+"""Figures: shown inline when a notebook runs, saved byte-stable, drawn in display units.
+
+The notebooks run with their default (smoke) parameters, their outputs redirected into pytest's
+tmp_path, so nothing is written into the repository.
+"""
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _images(nb: dict) -> list[int]:
+    """Indices of the code cells' image outputs, one entry per image."""
+    return [i for i, c in enumerate(nb["cells"]) if c["cell_type"] == "code"
+            for o in c.get("outputs", []) if "image/png" in o.get("data", {})]
+
+
+@pytest.mark.parametrize("name, params, n_figures", [
+    ("fig5", {"results_dir": "results", "out_dir": "figures"}, 1),
+    ("explore", {"out_dir": "figures"}, 2),
+])
+def test_figure_notebook_shows_each_figure_once(tmp_path, name, params, n_figures):
+    import papermill as pm
+    params = {k: str(tmp_path / v) for k, v in params.items()}
+    out = tmp_path / f"{name}.ipynb"
+    pm.execute_notebook(str(ROOT / "notebooks" / f"{name}.ipynb"), str(out), parameters=params,
+                        kernel_name="python3", cwd=str(ROOT), progress_bar=False,
+                        log_output=False)
+    nb = json.loads(out.read_text(encoding="utf-8"))
+    images = _images(nb)
+    assert images, f"{name}: no cell output has image/png data"
+    assert len(images) == n_figures, f"{name}: {len(images)} images for {n_figures} figures"
+    saved = sorted(p.name for p in (tmp_path / "figures").iterdir())
+    assert sum(p.endswith(".png") for p in saved) == n_figures, saved
+
+
+@pytest.mark.parametrize("mplbackend", [None, "svg"])
+def test_import_keeps_the_matplotlib_backend(mplbackend):
+    env = {k: v for k, v in os.environ.items() if k != "MPLBACKEND"}
+    if mplbackend:
+        env["MPLBACKEND"] = mplbackend
+    code = ("import matplotlib; before = matplotlib.get_backend(); import lain.plots; "
+            "after = matplotlib.get_backend(); print(before, after); assert before == after")
+    run = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True,
+                         text=True, timeout=120)
+    assert run.returncode == 0, run.stdout + run.stderr
+    if mplbackend:
+        assert run.stdout.split() == [mplbackend, mplbackend]
+
+
+@pytest.fixture()
+def bandwidth_sweep():
+    rng = np.random.default_rng(0)
+    rows = [{"method": m, "x": x, "energy_efficiency_bit_per_j": 1e5 + 1e3 * i + rng.normal(0, 1e3),
+             "completion_ratio": 0.5 + 0.1 * i, "avg_latency_s": 1.0 - 0.1 * i}
+            for i, m in enumerate(["lb-rbo", "gm-sp", "bound"]) for x in (2e6, 1e7, 1.8e7)
+            for _ in range(3)]
+    return pd.DataFrame(rows)
+
+
+def test_save_is_byte_identical_and_keeps_the_figure_open(tmp_path, bandwidth_sweep):
+    import matplotlib.pyplot as plt
+
+    from lain import plots
+    plots.setup()
+    fig = plots.sweep_panels(bandwidth_sweep, "x", "Bandwidth (Hz)", ["lb-rbo", "gm-sp", "bound"],
+                             "bytes")
+    try:
+        a = plots.save(fig, tmp_path / "a" / "fig")
+        assert plt.fignum_exists(fig.number), "save() closed the figure"
+        b = plots.save(fig, tmp_path / "b" / "fig")
+        assert [p.suffix for p in a] == [".pdf", ".png"]
+        for pa, pb in zip(a, b):
+            assert pa.stat().st_size > 0
+            assert pa.read_bytes() == pb.read_bytes(), f"{pa.name} differs between two saves"
+    finally:
+        plt.close(fig)
+
+
+def test_sweep_panels_draws_display_units(bandwidth_sweep):
+    import matplotlib.pyplot as plt
+
+    from lain import plots
+    before = bandwidth_sweep.copy()
+    fig = plots.sweep_panels(bandwidth_sweep, "x", "Bandwidth (Hz)", ["lb-rbo", "gm-sp"], "units")
+    try:
+        pd.testing.assert_frame_equal(bandwidth_sweep, before)   # the data stay in SI units
+        energy = fig.axes[0]
+        assert energy.get_xlabel() == "Bandwidth (MHz)"
+        assert energy.get_ylabel() == "Energy efficiency (kbit/J)"
+        line = energy.get_lines()[0]
+        np.testing.assert_allclose(line.get_xdata(), [2, 10, 18])
+        mean = bandwidth_sweep[bandwidth_sweep.method == "lb-rbo"].groupby("x")[
+            "energy_efficiency_bit_per_j"].mean().to_numpy()
+        np.testing.assert_allclose(line.get_ydata(), mean / 1000)
+        # one legend for the row, outside the panels (no panel legend over the data)
+        assert len(fig.legends) == 1 and all(ax.get_legend() is None for ax in fig.axes)
+    finally:
+        plt.close(fig)
+    assert plots.sweep_label("Bandwidth (Hz)") == "bandwidth (MHz)"
+    assert plots.sweep_label("Number of UAVs") == "the number of UAVs"
+    assert plots.sweep_label("Mean task size (Mbit)") == "mean task size (Mbit)"
