@@ -114,6 +114,9 @@ training:                     # HAPPO / D-HAPPO (model.md §10); HARL's HAPPO de
                               # the per-slot ratios. With 5 epochs x minibatch 128 the joint ratios of
                               # ~15 slots drift far from 1 and the factor M of a few samples explodes
   checkpoint_every_updates: 2 # and at the end; atomic writes; a rerun resumes from the checkpoint
+  eval_every_updates: 2       # and at the end: the deterministic policy on the validation episodes
+                              # (evaluation.validation_seed, evaluation.episodes) -> curve.csv val_*
+                              # columns, what Fig. 4 and the convergence claims read (0: none)
   torch_threads: 1            # torch.set_num_threads: the nets are small, 2 threads gain nothing on 2 cores
   device: cpu                 # cpu | cuda | auto (cuda without CUDA is an error; auto falls back to cpu)
 
@@ -161,6 +164,7 @@ profiles:                     # dotted overrides; `make repro PROFILE=smoke` sel
     training.n_envs: 4
     training.total_env_steps: 800
     training.checkpoint_every_updates: 1
+    training.eval_every_updates: 1
     sweeps.fig5.values: [2, 6]
     sweeps.fig6.values: [1.1]
     sweeps.fig7.values: [1.8e7]

@@ -1,4 +1,7 @@
-"""`python -m lain.bench {env,auction,train,bound} [--json]`: throughput, printed as a table.
+"""`python -m lain.bench {env,auction,train,bound,learn} [--json]`: printed as a table.
+
+env, auction, train, bound: throughput. learn: env-steps and wall time until the learners'
+validation completion reaches LB-RBO's and the coordinated greedy's (lain/marl/learn_bench.py).
 
 Benchmarks measure; tests assert behaviour. Numbers are medians of repeats measured in one run,
 so that ratios are meaningful on a noisy machine.
@@ -114,15 +117,18 @@ def bench_train(as_json: bool = False) -> dict:
 
 def _print(result: dict) -> None:
     print(f"# lain.bench {result['bench']}  ({result['machine']})")
-    rows = result.get("rows", [])
-    if rows:
+    tables = {k: v for k, v in result.items()
+              if isinstance(v, list) and v and isinstance(v[0], dict)}
+    for name, rows in tables.items():
+        if name != "rows":
+            print(f"{name}:")
         keys = list(rows[0])
         print("  ".join(f"{k:>24s}" for k in keys))
         for r in rows:
-            print("  ".join(f"{v:>24.1f}" if isinstance(v, float) else f"{str(v):>24s}"
+            print("  ".join(f"{v:>24.5g}" if isinstance(v, float) else f"{str(v):>24s}"
                             for v in r.values()))
     for k, v in result.items():
-        if k not in ("bench", "machine", "rows"):
+        if k not in ("bench", "machine") and k not in tables:
             print(f"{k}: {v:.2f}" if isinstance(v, float) else f"{k}: {v}")
 
 
@@ -153,8 +159,11 @@ def bench_bound(repeats: int = 3) -> dict:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m lain.bench", description=__doc__)
-    ap.add_argument("what", choices=["env", "auction", "train", "bound"])
+    ap.add_argument("what", choices=["env", "auction", "train", "bound", "learn"])
     ap.add_argument("--json", action="store_true", help="print one JSON object")
+    ap.add_argument("--steps", type=int, default=None, help="learn: env-steps per run")
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="learn: seeds")
+    ap.add_argument("--workers", type=int, default=2, help="learn: runs side by side")
     args = ap.parse_args(argv)
     if args.what == "env":
         result = bench_env()
@@ -162,6 +171,9 @@ def main(argv=None) -> int:
         result = bench_auction()
     elif args.what == "train":
         result = bench_train(args.json)
+    elif args.what == "learn":
+        from lain.marl.learn_bench import bench_learn
+        result = bench_learn(seeds=tuple(args.seeds), steps=args.steps, workers=args.workers)
     else:
         result = bench_bound()
     if args.json:

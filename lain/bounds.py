@@ -36,10 +36,11 @@ The relaxation
 Nodes are grouped: the nodes of one speed f_g without upload terms are pooled (n_g of them: the
 UAV CPUs; the TBSs; the ABS); p_{ig} = c d_i / f_g is task i's compute time there; u_{ig} >= 0
 a lower bound on its upload time there (0 unless bandwidth=True, below), which moves its
-compute deadline to D_{ig} = D_i - u_{ig}. Time is cut at every release and compute deadline,
+compute deadline to D_{ig} = D_i - u_{ig}. Time is cut at every release and deadline,
 0 = t_0 < t_1 < ... (intervals I_k = [t_k, t_{k+1}), length L_k). Variables v_{igk} >= 0: the
-fraction of task i computed on group g during I_k, defined for I_k inside [r_i, D_{ig}] and
-only for groups with p_{ig} + u_{ig} <= D_i - r_i. Maximise sum v (tasks) or sum d_i v (bits)
+fraction of task i computed on group g during I_k, defined for the I_k from r_i up to the one
+holding D_{ig} (D_{ig} rounded up to a breakpoint: a relaxation) and only for groups with
+p_{ig} + u_{ig} <= D_i - r_i. Maximise sum v (tasks) or sum d_i v (bits)
 subject to
 
   (task)      sum_{g,k} v_{igk} <= 1                      (<= sum_s y_{i,s} for pull="any")
@@ -229,11 +230,13 @@ def completion_lp(release_s, deadline_s, cycles, node_hz, size_bits=None, *, upl
     fits = ok_task[:, None] & (p + u <= (dl - r0)[:, None] + _EPS)   # the task alone fits
     pi, pg = np.nonzero(fits)
     d_pair = dl[pi] - u[pi, pg]                     # compute deadline in group g
-    # Breakpoints and the intervals inside each (task, group)'s [r, D - u].
-    bp = np.unique(np.concatenate([[0.0], r0[pi], d_pair]))
+    # Breakpoints at releases and deadlines; a (task, group) may use the intervals from its
+    # release up to the one holding its compute deadline D - u (rounding that deadline up to
+    # the next breakpoint only loosens the bound, and keeps the grid as coarse as without u).
+    bp = np.unique(np.concatenate([[0.0], r0[ok_task], dl[ok_task]]))
     L = np.diff(bp)
     K = L.size
-    pair, vk = _ranges(np.searchsorted(bp, r0[pi]), np.searchsorted(bp, d_pair))
+    pair, vk = _ranges(np.searchsorted(bp, r0[pi]), np.searchsorted(bp, d_pair - _EPS))
     vi, vg = pi[pair], pg[pair]
     nv = vi.size
     A = _Coo()

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
+from lain.experiments import CURVE_Y
 from lain.methods import figure_methods, get
 from lain.plots import mean_ci
 
@@ -111,15 +112,15 @@ def sweep_claims(results: dict[str, pd.DataFrame]) -> list[Claim]:
 
 
 def _final(curve: pd.DataFrame) -> float:
-    """Mean reward over the last fifth of a curve."""
+    """Mean validation reward over the last fifth of a curve."""
     n = max(1, len(curve) // 5)
-    return float(curve.episode_reward.iloc[-n:].mean())
+    return float(curve[CURVE_Y].iloc[-n:].mean())
 
 
 def _steps_to(curve: pd.DataFrame, frac: float = 0.9) -> float:
     """Environment steps at which the curve first reaches `frac` of its final level
     (measured from its first value, so negative rewards work too)."""
-    r = curve.episode_reward.to_numpy()
+    r = curve[CURVE_Y].to_numpy()
     start, end = r[0], _final(curve)
     target = start + frac * (end - start)
     hit = np.nonzero((r >= target) if end >= start else (r <= target))[0]
@@ -182,7 +183,8 @@ def flattening(curves: dict[str, list[pd.DataFrame]],
                methods: tuple[str, ...] = ("happo", "dhappo")) -> pd.DataFrame:
     """The budget's flattening check, one row per method's default-setting curves.
 
-    Over the last fifth of the updates (at least two), `move` is how much the seed-mean reward
+    On the validation curves (CURVE_Y), over the last fifth of the validated updates (at least
+    two), `move` is how much the seed-mean reward
     changes from the first to the last of them. The criterion compares it with the curve's 95%
     band as drawn (the t-interval over seeds at each update), averaged over the last fifth:
     `flattened` if |move| < band_95. `mean_band_95`, the 95% half-width over seeds of the
@@ -195,7 +197,7 @@ def flattening(curves: dict[str, list[pd.DataFrame]],
             continue
         length = min(len(c) for c in runs)
         n = max(2, length // 5)
-        tail = np.stack([c.episode_reward.to_numpy()[:length][-n:] for c in runs])
+        tail = np.stack([c[CURVE_Y].to_numpy()[:length][-n:] for c in runs])
         mean_tail = tail.mean(axis=0)
         move = float(mean_tail[-1] - mean_tail[0])
         band = float(np.mean([mean_ci(tail[:, i])[1] for i in range(n)]))

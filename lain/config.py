@@ -219,6 +219,7 @@ class Training(Strict):
     # prod = the joint action's ratio (HARL's default), mean = mean of the per-slot ratios.
     action_aggregation: Literal["prod", "mean"] = "prod"
     checkpoint_every_updates: int = Field(ge=1)
+    eval_every_updates: int = Field(default=0, ge=0)   # validation curve every N updates; 0: none
     torch_threads: int = Field(ge=1)
     device: Literal["cpu", "cuda", "auto"]
 

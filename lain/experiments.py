@@ -16,6 +16,10 @@ import yaml
 from lain.config import ConfigError, Params, load_params, with_overrides
 
 MODELS = Path("models")
+# What learning curves are drawn and judged on: the reward of the deterministic policy on the
+# fixed validation episodes (curve.csv's val_ columns, written every eval_every_updates), not the
+# training episodes, whose load varies from update to update and seed to seed.
+CURVE_Y = "val_episode_reward"
 
 
 def _slug(value: float) -> str:
@@ -104,12 +108,14 @@ PANEL_KEY = {"activation": "activation", "actor_lr": "actor_lr", "hidden": "hidd
 
 
 def _curves(folder: Path, seeds) -> list:
+    """The validated rows of each seed's curve.csv (see CURVE_Y)."""
     import pandas as pd
     out = []
     for s in seeds:
         f = folder / str(s) / "curve.csv"
         if f.exists():
-            out.append(pd.read_csv(f))
+            c = pd.read_csv(f)
+            out.append(c[c[CURVE_Y].notna()].reset_index(drop=True) if CURVE_Y in c else c[:0])
     return out
 
 

@@ -14,6 +14,8 @@ import pandas as pd
 import seaborn as sns
 from matplotlib.ticker import FuncFormatter
 
+from lain.experiments import CURVE_Y
+
 METRICS = {
     "energy_efficiency_bit_per_j": "Energy efficiency (kbit/J)",
     "completion_ratio": "Task completion ratio",
@@ -127,9 +129,10 @@ def save(fig, path_stem: str | Path) -> list[Path]:
     return out
 
 
-def curve_band(curves: list[pd.DataFrame], x: str = "env_steps", y: str = "episode_reward",
+def curve_band(curves: list[pd.DataFrame], x: str = "env_steps", y: str = CURVE_Y,
                points: int = 50):
-    """Mean and 95% band over seeds of training curves, on a common grid of `x`."""
+    """Mean and 95% band over seeds of training curves (by default the validation reward,
+    lain.experiments.CURVE_Y), on a common grid of `x`."""
     curves = [c for c in curves if len(c)]
     if not curves:
         return np.array([]), np.array([]), np.array([])
@@ -149,6 +152,7 @@ def curves_panel(ax, groups: dict[str, list[pd.DataFrame]], title: str) -> None:
             continue
         ax.plot(gx, mu, color=f"C{i}", label=f"{label} (n={len(curves)})")
         ax.fill_between(gx, mu - hw, mu + hw, color=f"C{i}", alpha=0.15, linewidth=0)
-    ax.set(title=title, xlabel="environment steps", ylabel="episode reward")
+    ax.set(title=title, xlabel="environment steps",
+           ylabel="episode reward (validation episodes)")
     if groups:
         ax.legend(fontsize=7)

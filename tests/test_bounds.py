@@ -53,14 +53,19 @@ def test_dispatch_capacity_binds_in_pull_any():
 
 
 def test_upload_moves_the_compute_deadline_by_hand():
-    # One 1 Hz node, tasks of 0.3 cycles released at 0 and due at 1 s. Without upload terms
-    # 1 / 0.3 = 10/3 tasks fit; with a 0.4 s upload each must be computed by 0.6 s: 0.6 / 0.3 = 2.
+    # One 1 Hz node, tasks of 0.3 cycles released at 0 and due at 2 s; half of them also have a
+    # task due at 1 s beside them (a breakpoint at 1 s). Without upload terms 2 / 0.3 tasks fit.
+    # With a 1 s upload each must be computed by 1 s: 1 / 0.3 (the breakpoint is exact).
     n = 10
-    assert completion_lp(np.zeros(n), np.ones(n), np.full(n, 0.3), [1.0]).tasks == \
-        pytest.approx(10 / 3)
-    b = completion_lp(np.zeros(n), np.ones(n), np.full(n, 0.3), [1.0],
-                      upload_s=np.full((n, 1), 0.4))
-    assert b.tasks == pytest.approx(2.0)
+    r, dl = np.zeros(n + 1), np.r_[np.full(n, 2.0), 1.0]
+    cyc = np.r_[np.full(n, 0.3), 0.3]
+    up = np.r_[np.full(n, 1.0), 0.0][:, None]
+    assert completion_lp(r, dl, cyc, [1.0]).tasks == pytest.approx(2 / 0.3)
+    assert completion_lp(r, dl, cyc, [1.0], upload_s=up).tasks == pytest.approx(1 / 0.3)
+    # A compute deadline between breakpoints is rounded up to the next one (a relaxation):
+    # with a 0.4 s upload the tasks due at 2 s may still use all of [1, 2).
+    up4 = np.r_[np.full(n, 0.4), 0.0][:, None]
+    assert completion_lp(r, dl, cyc, [1.0], upload_s=up4).tasks == pytest.approx(2 / 0.3)
     # Uploads do not occupy the node (Eq. 20): a fast node takes all ten despite 0.1 s uploads.
     b = completion_lp(np.zeros(n), np.ones(n), np.ones(n), [1e12], upload_s=np.full((n, 1), 0.1))
     assert b.tasks == pytest.approx(10.0)

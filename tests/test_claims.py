@@ -5,11 +5,12 @@ import pytest
 from scipy import stats
 
 from lain.claims import _final, _steps_to, flattening, sweep_claims
+from lain.experiments import CURVE_Y
 
 
 def curve(rewards, step=1600):
     r = np.asarray(rewards, float)
-    return pd.DataFrame({"env_steps": step * np.arange(1, len(r) + 1), "episode_reward": r})
+    return pd.DataFrame({"env_steps": step * np.arange(1, len(r) + 1), CURVE_Y: r})
 
 
 def test_final_is_the_mean_of_the_last_fifth():

@@ -112,7 +112,7 @@ def tiny(base, **extra):
          "training.total_env_steps": 4 * 6 * 4, "training.hidden": 16, "training.latent_dim": 4,
          "training.diffusion_steps": 3, "training.minibatch_size": 32, "training.ppo_epochs": 2,
          "training.checkpoint_every_updates": 2, "training.device": "cpu",
-         "training.torch_threads": 1}
+         "training.torch_threads": 1, "training.eval_every_updates": 0}   # FakeEnv: no validation
     o.update(extra)
     return with_overrides(base, o)
 

@@ -4,6 +4,7 @@ ABS is fast and nearly free), so a learner must move from the random policy's re
 the all-ABS reward within a small budget."""
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from lain.config import load_params, with_overrides
@@ -53,3 +54,49 @@ def test_learner_beats_random_clearly_within_a_small_budget(tiny_params, referen
     # the checkpoint as an offloader, evaluated beside the baselines on unseen episodes
     greedy = evaluate(method, tiny_params, episodes=8, seed=99, checkpoint=res.checkpoint)
     assert greedy["episode_reward"].mean() > rand + 0.5 * (best - rand)
+
+
+@pytest.mark.parametrize("method", ["happo", "dhappo"])
+def test_validation_curve_is_fixed_and_changes_no_weight(tiny_params, method, tmp_path):
+    """The validation columns are deterministic for a seed, equal the checkpoint's own
+    evaluation on the validation episodes, and a run that validates after every update trains
+    exactly the same weights as one that never does."""
+    import pandas as pd
+    import torch
+    budget = {"training.total_env_steps": 4 * 8 * 20}
+    every = with_overrides(tiny_params, {**budget, "training.eval_every_updates": 1})
+    never = with_overrides(tiny_params, {**budget, "training.eval_every_updates": 0})
+    a = train(method, every, 1, tmp_path / "a", progress=False)
+    b = train(method, every, 1, tmp_path / "b", progress=False)
+    c = train(method, never, 1, tmp_path / "c", progress=False)
+    ca, cb, cc = a.curve(), b.curve(), c.curve()
+    pd.testing.assert_frame_equal(ca, cb)
+    val = [k for k in ca if k.startswith("val_")]
+    assert set(val) == {"val_episode_reward", "val_completion_ratio", "val_avg_latency_s",
+                        "val_energy_efficiency_bit_per_j"} and ca[val].notna().all().all()
+    assert not any(k.startswith("val_") for k in cc)
+    pd.testing.assert_frame_equal(ca.drop(columns=val), cc)       # training columns untouched
+    wa, wc = torch.load(a.checkpoint)["algo"], torch.load(c.checkpoint)["algo"]
+    for sa, sc in zip(wa["actors"], wc["actors"]):
+        for k in sa:
+            assert torch.equal(sa[k], sc[k]), k
+    ev = every.evaluation
+    final = evaluate(method, every, episodes=ev.episodes, seed=ev.validation_seed,
+                     checkpoint=a.checkpoint)
+    assert ca.val_completion_ratio.iloc[-1] == pytest.approx(final.completion_ratio.mean())
+
+
+def test_learn_benchmark_reports_time_to_quality(tiny_params):
+    from lain.marl.learn_bench import bench_learn, steps_to
+    out = bench_learn(methods=("happo",), seeds=(0,), workers=1, params=tiny_params,
+                      steps=3 * 8 * 20)
+    assert out["bench"] == "learn" and set(out["references"]) == {"lb-rbo", "coord-greedy"}
+    row = out["rows"][0]
+    for k in ("env_steps", "wall_s", "plateau_completion", "final_completion",
+              "steps_to_lb-rbo", "wall_s_to_lb-rbo", "steps_to_coord-greedy",
+              "wall_s_to_coord-greedy"):
+        assert k in row and k in out["medians"][0]
+    assert row["env_steps"] == 3 * 8 * 20 and 0 <= row["plateau_completion"] <= 1
+    import pandas as pd
+    curve = pd.DataFrame({"env_steps": [10, 20, 30], "val_completion_ratio": [0.2, 0.6, 0.5]})
+    assert steps_to(curve, 0.5) == 20 and np.isnan(steps_to(curve, 0.7))

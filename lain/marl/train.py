@@ -28,13 +28,19 @@ from lain.marl.buffer import Rollout
 from lain.marl.checkpoint import CheckpointError, read_checkpoint, save_checkpoint
 from lain.marl.happo import HAPPO, Sizes
 
-__all__ = ["METHODS", "Runner", "TrainResult", "train", "train_seeds", "resolve_device", "CURVE_METRICS"]
+__all__ = ["METHODS", "Runner", "TrainResult", "train", "train_seeds", "resolve_device",
+           "CURVE_METRICS", "VALIDATION_PREFIX"]
 
 METHODS = ("happo", "dhappo")
 CURVE_METRICS = ("episode_reward", "energy_efficiency_bit_per_j", "completion_ratio",
                  "avg_latency_s")
-# Training keys that may change between an interrupted run and its resumption.
-RESUMABLE_KEYS = ("total_env_steps", "checkpoint_every_updates", "torch_threads", "device")
+# The deterministic policy on the fixed validation episodes, every eval_every_updates updates
+# (NaN on the other rows): what Fig. 4 and the convergence claims read.
+VALIDATION_PREFIX = "val_"
+# Training keys that may change between an interrupted run and its resumption (none of them
+# changes the weights).
+RESUMABLE_KEYS = ("total_env_steps", "checkpoint_every_updates", "torch_threads", "device",
+                  "eval_every_updates")
 
 EnvFactory = Callable[[int], Any]      # update index -> a BatchedEnv-like object
 
@@ -101,6 +107,7 @@ class Runner:
         self.rng = np.random.default_rng(seed)           # agent order, minibatches
         self.gen = torch.Generator().manual_seed(seed)   # action sampling, diffusion noise
         self.update_idx, self.env_steps = 0, 0
+        self._val_env = None                             # the validation episodes, made once
         self.curve: list[dict] = []
         self.timing: dict[str, float] = defaultdict(float)
 
@@ -149,6 +156,26 @@ class Runner:
         self.timing["update_cpu_s"] += time.process_time() - c0
         return info
 
+    def validate(self) -> dict:
+        """The deterministic policy (argmax; the diffusion actor's z_K = 0) on the validation
+        episodes: `evaluation.episodes` episodes of `evaluation.validation_seed`, the same ones
+        every time (never the test episodes of Figs. 5-7). It draws no random number of the run,
+        so training is the same with or without it."""
+        from lain.env import BatchedEnv, run
+        t0 = time.perf_counter()
+        if self._val_env is None:
+            ev, sc = self.params.evaluation, self.params.scenario
+            self._val_env = BatchedEnv(sc, ev.episodes, ev.validation_seed, assigner=sc.assigner)
+
+        def policy(env, step):
+            obs = torch.from_numpy(np.asarray(step.obs, dtype=np.float32))
+            allowed = torch.from_numpy(np.asarray(step.action_mask, dtype=bool)).transpose(-1, -2)
+            return self.algo.act(obs, allowed, None, deterministic=True)[0].cpu().numpy()
+
+        m = run(self._val_env, policy)
+        self.timing["validate_s"] += time.perf_counter() - t0
+        return {VALIDATION_PREFIX + k: float(m[k].mean()) for k in CURVE_METRICS}
+
     def run_update(self) -> dict:
         ro, metrics = self.collect()
         info = self.learn(ro)
@@ -157,6 +184,9 @@ class Runner:
         row = {"update": self.update_idx, "env_steps": self.env_steps, "episodes": len(metrics)}
         for k in CURVE_METRICS:
             row[k] = float(metrics[k].mean()) if len(metrics) else float("nan")
+        every = self.cfg.eval_every_updates
+        if every and (self.update_idx % every == 0 or self.update_idx == self.n_updates()):
+            row.update(self.validate())
         row.update(info)
         self.curve.append(row)
         return row

@@ -1,0 +1,99 @@
+"""Time to quality: `python -m lain.bench learn [--json] [--steps N] [--seeds 0 1 2]`.
+
+For HAPPO and D-HAPPO on the default setting, one run per seed, each on one core
+(training.torch_threads = 1; `--workers` runs side by side in spawned processes), validating the
+deterministic policy after every update on the validation episodes (`evaluation.validation_seed`,
+never the test episodes). References on the same validation episodes: LB-RBO's and the
+coordinated greedy's completion. Per run: the env-steps until the validation completion first
+reaches each reference (NaN if it never does), the wall seconds to get there (the run's wall
+time per env-step times those steps: validation included, start-up excluded), and the plateau,
+the mean validation completion over the last fifth of the updates. Medians over seeds per
+method.
+"""
+from __future__ import annotations
+
+import statistics
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
+from pathlib import Path
+
+import numpy as np
+
+from lain.config import Params, load_params, with_overrides
+
+__all__ = ["bench_learn", "steps_to"]
+
+
+def steps_to(curve, level: float, column: str = "val_completion_ratio") -> float:
+    """The first env_steps at which `column` reaches `level` (NaN if never)."""
+    hit = np.flatnonzero(curve[column].to_numpy() >= level)
+    return float(curve.env_steps.iloc[hit[0]]) if hit.size else float("nan")
+
+
+def _train_timed(method: str, params: Params, seed: int, out_dir: Path) -> tuple[float, object]:
+    from lain.marl import train
+    t0 = time.perf_counter()
+    res = train(method, params, seed, out_dir, progress=False)
+    return time.perf_counter() - t0, res.curve()
+
+
+def _median(v):
+    v = [x for x in v if np.isfinite(x)]
+    return statistics.median(v) if v else float("nan")
+
+
+def bench_learn(methods=("happo", "dhappo"), seeds=(0, 1, 2), steps: int | None = None,
+                workers: int = 2, params: Params | None = None,
+                overrides: dict | None = None) -> dict:
+    """Train every (method, seed) with validation after every update; see the module docstring.
+    Returns {"bench", "machine", "settings", "references", "rows", "medians"}."""
+    import os
+    import platform
+
+    from lain.evaluate import evaluate
+    p = params or load_params()
+    over = {"training.eval_every_updates": 1, "training.torch_threads": 1,
+            "training.checkpoint_every_updates": 10 ** 6, **(overrides or {})}
+    if steps is not None:
+        over["training.total_env_steps"] = int(steps)
+    p = with_overrides(p, over)
+    ev = p.evaluation
+    refs = {m: float(evaluate(m, p, ev.episodes, ev.validation_seed).completion_ratio.mean())
+            for m in ("lb-rbo", "coord-greedy")}
+    jobs = [(m, s) for m in methods for s in seeds]
+    with tempfile.TemporaryDirectory() as tmp:
+        if workers > 1:
+            with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
+                futures = [pool.submit(_train_timed, m, p, s, Path(tmp) / m / str(s))
+                           for m, s in jobs]
+                done = [f.result() for f in futures]
+        else:
+            done = [_train_timed(m, p, s, Path(tmp) / m / str(s)) for m, s in jobs]
+    rows = []
+    for (m, s), (wall, curve) in zip(jobs, done):
+        per_step = wall / max(float(curve.env_steps.iloc[-1]), 1.0)
+        n = max(1, len(curve) // 5)
+        row = {"method": m, "seed": s, "env_steps": int(curve.env_steps.iloc[-1]),
+               "wall_s": wall, "plateau_completion": float(curve.val_completion_ratio.iloc[-n:].mean()),
+               "final_completion": float(curve.val_completion_ratio.iloc[-1])}
+        for ref, level in refs.items():
+            k = steps_to(curve, level)
+            row[f"steps_to_{ref}"] = k
+            row[f"wall_s_to_{ref}"] = k * per_step
+        rows.append(row)
+    medians = []
+    for m in methods:
+        mine = [r for r in rows if r["method"] == m]
+        medians.append({"method": m, "seeds": len(mine),
+                        **{k: _median([r[k] for r in mine]) for k in mine[0]
+                           if k not in ("method", "seed")}})
+    cfg = p.training
+    settings = (f"default setting, {cfg.total_env_steps} env-steps per run, n_envs {cfg.n_envs}, "
+                f"minibatch {cfg.minibatch_size}, {cfg.ppo_epochs} epochs, validation on "
+                f"{ev.episodes} episodes of seed {ev.validation_seed} after every update, "
+                f"{workers} run(s) at once")
+    machine = f"{platform.machine()}, {os.cpu_count()} cpu, load {os.getloadavg()[0]:.2f}"
+    return {"bench": "learn", "machine": machine, "settings": settings, "references": refs,
+            "rows": rows, "medians": medians}
