@@ -5,6 +5,12 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 PROFILE ?= default
+# Stages run at once by `make repro`: the cores here (independent train stages are most of the
+# pipeline and each is single-threaded). JOBS=1 is plain `dvc repro`.
+JOBS ?= $(shell nproc 2>/dev/null || echo 1)
+# The Fig. 4 stages (several seeds each) are the longest: started first, they do not make the
+# last wave alone.
+REPRO := $(if $(filter 1,$(JOBS)),$(BIN)/dvc repro,$(BIN)/python -m lain.dispatch --jobs $(JOBS) --first 'train_fig4@*')
 # dvc stages call papermill and python from the venv.
 export PATH := $(abspath $(BIN)):$(PATH)
 
@@ -24,8 +30,11 @@ venv: $(STAMP)
 profile.yaml: FORCE venv
 	$(BIN)/python -m lain.experiments $(PROFILE)
 
+# dvc runs one stage at a time; with JOBS > 1, lain.dispatch hands the stale stages to a Dask
+# LocalCluster of JOBS workers, each stage still run and recorded by `dvc repro --single-item`
+# (same outputs byte for byte, tests/test_dispatch.py).
 repro: venv profile.yaml
-	$(BIN)/dvc repro
+	$(REPRO)
 
 # Unit and property tests, then every notebook as committed (nbval), then the smoke pipeline
 # through dvc.yaml in a scratch copy (tests/test_pipeline.py, part of the first command).

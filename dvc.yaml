@@ -6,20 +6,23 @@ vars:
 
 stages:
   # Validates params.yaml first: a broken file stops here with the ConfigError message, before
-  # any later stage removes its earlier outputs. Then writes the resolved configuration split
-  # by reader (runs/resolved/..., lain/resolve.py); each stage depends on the files it reads,
-  # so a change reruns only what it touches.
+  # any later stage removes its earlier outputs. Then checks profile.yaml against params.yaml:
+  # after a sweep, seed or variant edit without `make repro` it rewrites profile.yaml and stops
+  # (the stages below were expanded from the old lists), so that a second `dvc repro` builds the
+  # edited grid. Then writes the resolved configuration split by reader (runs/resolved/...,
+  # lain/resolve.py); each stage depends on the files it reads, so a change reruns only what it
+  # touches. runs/resolved is cached so that `dvc pull` brings it with the models.
   params:
-    cmd: python -m lain.resolve ${profile} runs/resolved
+    cmd: python -m lain.resolve ${profile} runs/resolved --profile-file profile.yaml
     deps:
       - lain/config.py
       - lain/experiments.py
       - lain/resolve.py
+      - profile.yaml
     params:
       - params.yaml:
     outs:
-      - runs/resolved:
-          cache: false
+      - runs/resolved
 
   table2:
     cmd: >-
@@ -89,6 +92,10 @@ stages:
           cache: false
 
   # --- learned methods: one run per method x setting x seed (lain/experiments.py) ----------
+  # The models persist (dvc leaves them in place when it reruns a stage), so that an interrupted
+  # stage resumes from its last checkpoint; `-p foreign restart` makes train() resume only an
+  # interrupted run of the same run and training code, and start over from anything else.
+  # The code deps are lain.marl.train.TRAINING_CODE (the checkpoint's code fingerprint; tested).
   train:
     matrix:
       method: [happo, dhappo]
@@ -97,7 +104,7 @@ stages:
     cmd: >-
       papermill notebooks/train.ipynb runs/train/${item.method}-${item.setting}-${item.seed}.ipynb
       -k python3 --cwd . --log-level ERROR -p profile ${profile} -p method ${item.method}
-      -p setting ${item.setting} -p seed ${item.seed} -p progress False
+      -p setting ${item.setting} -p seed ${item.seed} -p progress False -p foreign restart
       -p out_dir models/${item.method}/${item.setting}/${item.seed}
     deps:
       - runs/resolved/settings/${item.setting}.json
@@ -108,10 +115,12 @@ stages:
       - lain/channel.py
       - lain/energy.py
       - lain/auction.py
+      - lain/assigners.py
       - lain/experiments.py
     outs:
       - runs/train/${item.method}-${item.setting}-${item.seed}.ipynb
-      - models/${item.method}/${item.setting}/${item.seed}
+      - models/${item.method}/${item.setting}/${item.seed}:
+          persist: true
 
   # Fig. 4: D-HAPPO variants on the default setting, every seed of a variant in one stage
   # (experiments.parallel_runs at once: the runs are single-threaded and the machine has 2 cores).
@@ -121,7 +130,7 @@ stages:
     cmd: >-
       papermill notebooks/train.ipynb runs/train/fig4-${item.variant}.ipynb
       -k python3 --cwd . --log-level ERROR -p profile ${profile} -p method dhappo
-      -p variant ${item.variant} -p every_seed True -p progress False
+      -p variant ${item.variant} -p every_seed True -p progress False -p foreign restart
       -p out_dir models/fig4/${item.variant}
     deps:
       - runs/resolved/variants/${item.variant}.json
@@ -132,10 +141,12 @@ stages:
       - lain/channel.py
       - lain/energy.py
       - lain/auction.py
+      - lain/assigners.py
       - lain/experiments.py
     outs:
       - runs/train/fig4-${item.variant}.ipynb
-      - models/fig4/${item.variant}
+      - models/fig4/${item.variant}:
+          persist: true
 
   # One point of a sweep: the five methods and the references on the evaluation episodes.
   evaluate:

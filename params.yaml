@@ -85,14 +85,18 @@ training:                     # HAPPO / D-HAPPO (model.md §10); HARL's HAPPO de
   n_envs: 16                  # episodes collected in parallel (BatchedEnv, no subprocesses); one update
                               # = one whole episode of each: n_envs * scenario.slots env-steps (HARL's
                               # n_rollout_threads x episode_length, here 16 x 100)
-  total_env_steps: 12800      # env-steps per run (one = one slot of one episode): 8 updates; sized so
-                              # that `make repro` fits 60 min on 2 cores (README, Budgets)
+  total_env_steps: 32000      # env-steps per run (one = one slot of one episode): 20 updates; sized so
+                              # that `make repro` (3 seeds, 2 stages at once) fits ~60 min on 2 cores;
+                              # the learners' validation completion is then 1-2 points below its
+                              # plateau, reached at ~40-80k (README, Budgets; python -m lain.bench learn)
   ppo_epochs: 5               # HARL default (ppo_epoch = critic_epoch = 5); used for actors and critic
   minibatch_size: 128         # Table II: batch size 128 = Alg. 3's minibatch D. Actor: <= 128 of that
                               # agent's transitions with an active task slot (inactive ones carry no
                               # decision: HARL's active masks), ceil(n/128) nearly equal parts per epoch;
-                              # critic: <= 128 states. (HARL's own default is one minibatch = the whole
-                              # rollout; faster on a CPU: python -m lain.bench train)
+                              # critic: <= 128 states. HARL's own default, one minibatch = the whole
+                              # rollout (2048 here), is 1.5x faster per env-step but learned nothing
+                              # measurable in 120k env-steps on the validation episodes (README,
+                              # "Training settings")
   clip: 0.2                   # HARL default; also the value-loss clip (HARL uses one clip_param)
   gamma: 0.99                 # HARL default
   gae_lambda: 0.95            # HARL default
@@ -134,7 +138,8 @@ sweeps:                       # Figs. 5-7 (model.md §11)
          values: [2.0e6, 6.0e6, 1.0e7, 1.4e7, 1.8e7], default: 1.0e7}
 
 experiments:                  # what the pipeline trains (lain/experiments.py)
-  seeds: [0, 1]               # training seeds per (method, setting); curves show 95% bands over them
+  seeds: [0, 1, 2]            # training seeds per (method, setting): the independent unit of every
+                              # interval drawn for a learned method (curves and Figs. 5-7)
   parallel_runs: 2            # Fig. 4 stages train their seeds this many at once (one process
                               # and one thread each; results equal sequential training)
   fig4_variants: [act_relu, act_sigmoid, act_selu, act_leaky_relu, lr_1e-4, lr_1e-3, lr_5e-3,
@@ -168,7 +173,7 @@ profiles:                     # dotted overrides; `make repro PROFILE=smoke` sel
     sweeps.fig5.values: [2, 6]
     sweeps.fig6.values: [1.1]
     sweeps.fig7.values: [1.8e7]
-  default:                    # what `make repro` runs: sized to fit 60 min on 2 cores (README, Budgets)
+  default:                    # what `make repro` runs: sized to fit ~60 min on 2 cores (README, Budgets)
     # Fig. 4 without hidden 1024: at 5.5 min per run here it alone would take ~10 of the 60 min.
     experiments.fig4_variants: [act_relu, act_sigmoid, act_selu, act_leaky_relu, lr_1e-4, lr_1e-3,
                                 lr_5e-3, hid_64, hid_256, hid_512, lat_8, lat_16, lat_64, lat_128]

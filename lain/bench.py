@@ -18,6 +18,8 @@ import time
 
 import numpy as np
 
+from lain.config import ConfigError, load_params, parse_overrides
+
 
 def _machine() -> str:
     return f"{platform.machine()}, {os.cpu_count()} cpu, python {platform.python_version()}"
@@ -110,9 +112,9 @@ def bench_auction(repeats: int = 15) -> dict:
     return {"bench": "auction", "machine": _machine(), "rows": rows}
 
 
-def bench_train(as_json: bool = False) -> dict:
+def bench_train(as_json: bool = False, overrides: dict | None = None) -> dict:
     from lain.marl.bench import bench_train as run
-    return run(as_json)
+    return run(as_json, overrides=overrides)
 
 
 def _print(result: dict) -> None:
@@ -128,7 +130,7 @@ def _print(result: dict) -> None:
             print("  ".join(f"{v:>24.5g}" if isinstance(v, float) else f"{str(v):>24s}"
                             for v in r.values()))
     for k, v in result.items():
-        if k not in ("bench", "machine") and k not in tables:
+        if k not in ("bench", "machine", "curves") and k not in tables:
             print(f"{k}: {v:.2f}" if isinstance(v, float) else f"{k}: {v}")
 
 
@@ -164,16 +166,30 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=None, help="learn: env-steps per run")
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="learn: seeds")
     ap.add_argument("--workers", type=int, default=2, help="learn: runs side by side")
-    args = ap.parse_args(argv)
+    ap.add_argument("--method", action="append", choices=["happo", "dhappo"],
+                    help="learn: one learner (repeatable; default both)")
+    ap.add_argument("overrides", nargs="*", metavar="key=value",
+                    help="train, learn: params.yaml overrides, e.g. training.minibatch_size=2048")
+    args = ap.parse_intermixed_args(argv)       # key=value may come after the options
+    try:
+        overrides = parse_overrides(args.overrides)
+        if overrides:
+            load_params(overrides=overrides)          # a wrong key or value stops here
+    except ConfigError as exc:
+        ap.error(str(exc))
+    if overrides and args.what not in ("train", "learn"):
+        ap.error(f"{args.what}: takes no key=value overrides")
     if args.what == "env":
         result = bench_env()
     elif args.what == "auction":
         result = bench_auction()
     elif args.what == "train":
-        result = bench_train(args.json)
+        result = bench_train(args.json, overrides)
     elif args.what == "learn":
         from lain.marl.learn_bench import bench_learn
-        result = bench_learn(seeds=tuple(args.seeds), steps=args.steps, workers=args.workers)
+        result = bench_learn(methods=tuple(args.method or ("happo", "dhappo")),
+                             seeds=tuple(args.seeds), steps=args.steps, workers=args.workers,
+                             overrides=overrides)
     else:
         result = bench_bound()
     if args.json:

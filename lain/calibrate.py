@@ -19,10 +19,9 @@ import json
 import sys
 
 import pandas as pd
-import yaml
 
 from lain.baselines import RandomMix, best_mix_p
-from lain.config import Params, load_params
+from lain.config import ConfigError, Params, load_params, parse_overrides
 from lain.env import BatchedEnv, run
 from lain.methods import make_method
 
@@ -78,13 +77,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--episodes", type=int, default=None)
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
-    over = {}
-    for kv in a.overrides:
-        key, sep, value = kv.partition("=")
-        if not sep:
-            ap.error(f"override {kv!r}: expected key=value")
-        over[key] = yaml.safe_load(value)
-    params = load_params(overrides=over)
+    try:
+        over = parse_overrides(a.overrides)
+        params = load_params(overrides=over)
+    except ConfigError as exc:
+        ap.error(str(exc))
     t = table(params, a.episodes)
     g = targets(t)
     if a.json:

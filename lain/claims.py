@@ -13,7 +13,7 @@ import pandas as pd
 
 from lain.experiments import CURVE_Y
 from lain.methods import figure_methods, get
-from lain.plots import mean_ci
+from lain.plots import mean_ci, paired_difference, unit_values
 
 # What D-HAPPO is compared with in the claims: the paper's baselines drawn in Figs. 5-7, and HAPPO.
 BASELINES = tuple(m for m in figure_methods() if get(m).kind == "baseline") + ("happo",)
@@ -38,7 +38,17 @@ def _fmt(mu: float, hw: float, pct: bool = False) -> str:
 
 def _at(df: pd.DataFrame, method: str, x: float, metric: str) -> tuple[float, float]:
     d = df[(df.method == method) & np.isclose(df.x, x)]
-    return mean_ci(d[metric].to_numpy()) if len(d) else (float("nan"), float("nan"))
+    return mean_ci(unit_values(d, metric)) if len(d) else (float("nan"), float("nan"))
+
+
+def _paired(df: pd.DataFrame, method: str, other: str, x: float, metric: str) -> str:
+    """"<method> - <other> = mean ± 95% half-width" on the same episodes (over training seeds)."""
+    at = np.isclose(df.x, x)
+    mu, hw = paired_difference(df[(df.method == method) & at], df[(df.method == other) & at],
+                               metric)
+    scale, unit = (100, " pts") if metric == "completion_ratio" else (1, "")
+    return (f"paired {method} - {other}: {scale * mu:+.1f} ± {scale * hw:.1f}{unit}"
+            if np.isfinite(mu) else f"paired {method} - {other}: n/a")
 
 
 def _gain(df: pd.DataFrame, x: float, metric: str, against: tuple[str, ...]) -> tuple[float, str]:
@@ -67,7 +77,9 @@ def sweep_claims(results: dict[str, pd.DataFrame]) -> list[Claim]:
                          f" ours is {'above' if mu > 22000 else 'below'} 22,000"))
         g, best = _gain(f5, 10, "energy_efficiency_bit_per_j", BASELINES)
         out.append(Claim("Energy-efficiency gain over the second best at 10 UAVs", "~ +10%",
-                         f"{100 * g:+.1f}% vs {best}",
+                         f"{100 * g:+.1f}% vs {best} "
+                         f"({_paired(f5, 'dhappo', best, 10, 'energy_efficiency_bit_per_j')} bit/J)"
+                         if best != "n/a" else "n/a",
                          "confirmed" if g >= 0.05 else "not confirmed",
                          "confirmed if D-HAPPO leads by at least half the claimed margin"))
         mu, hw = _at(f5, "dhappo", 10, "completion_ratio")
@@ -90,7 +102,9 @@ def sweep_claims(results: dict[str, pd.DataFrame]) -> list[Claim]:
         g, best = _gain(f6, 1.1, "completion_ratio", BASELINES)
         ok = mu > 0.75 and g >= 0.08
         out.append(Claim("Completion at 1.1 Mbit", "> 75%, > 8% over the best baseline",
-                         f"{_fmt(mu, hw, True)}, {100 * g:+.1f}% vs {best}",
+                         f"{_fmt(mu, hw, True)}, {100 * g:+.1f}% vs {best}"
+                         + (f" ({_paired(f6, 'dhappo', best, 1.1, 'completion_ratio')})"
+                            if best != "n/a" else ""),
                          "confirmed" if ok else "not confirmed", "both parts must hold"))
     else:
         out.append(_missing("Completion at 1.1 Mbit", "> 75%, > 8% over the best baseline"))
@@ -100,7 +114,8 @@ def sweep_claims(results: dict[str, pd.DataFrame]) -> list[Claim]:
         g, _ = _gain(f7, top, "completion_ratio", ("happo",))
         ok = mu > 0.9 and g >= 0.06
         out.append(Claim(f"Completion at {top / 1e6:g} MHz", "> 90%, +6% over HAPPO",
-                         f"{_fmt(mu, hw, True)}, {100 * g:+.1f}% vs HAPPO",
+                         f"{_fmt(mu, hw, True)}, {100 * g:+.1f}% vs HAPPO "
+                         f"({_paired(f7, 'dhappo', 'happo', top, 'completion_ratio')})",
                          "confirmed" if ok else "not confirmed", "both parts must hold"))
         lat = [_at(f7, "dhappo", x, "avg_latency_s")[0] for x in sorted(f7.x.unique())]
         ok = all(np.isfinite(lat)) and max(lat) < 2.0

@@ -218,6 +218,9 @@ class Training(Strict):
     # How an agent's ratio over its k_pull task slots aggregates (HARL's action_aggregation):
     # prod = the joint action's ratio (HARL's default), mean = mean of the per-slot ratios.
     action_aggregation: Literal["prod", "mean"] = "prod"
+    # The actor's output layer: per_slot = one Linear to n_dest x k_pull logits (each task slot
+    # its own weights); shared = one small head applied to every slot with its task's features.
+    actor_head: Literal["per_slot", "shared"] = "per_slot"
     checkpoint_every_updates: int = Field(ge=1)
     eval_every_updates: int = Field(default=0, ge=0)   # validation curve every N updates; 0: none
     torch_threads: int = Field(ge=1)
@@ -374,6 +377,18 @@ def with_overrides(params: Params, overrides: Mapping[str, Any] | None = None) -
     if not overrides:
         return params
     return parse_params(_apply_dotted(params.model_dump(mode="python"), overrides))
+
+
+def parse_overrides(items: list[str] | tuple[str, ...]) -> dict[str, Any]:
+    """Command-line overrides ["training.minibatch_size=2048", ...] -> {dotted key: YAML value}
+    (validated later, by with_overrides)."""
+    out: dict[str, Any] = {}
+    for kv in items:
+        key, sep, value = kv.partition("=")
+        if not sep or not key:
+            raise ConfigError(f"override {kv!r}: expected key=value, e.g. training.minibatch_size=2048")
+        out[key] = yaml.safe_load(value)
+    return out
 
 
 def load_params(path: str | Path = "params.yaml", overrides: Mapping[str, Any] | None = None,

@@ -263,11 +263,10 @@ class BatchedEnv:
         full_up = np.where(node != u, bits / (sc.channel.bandwidth_hz * se), 0.0)
         t0 = self.t * sc.slot_s
         order = np.argsort(key.astype(self._key_dtype), kind="stable")
-        t_cp, ok, n_up = self._admit(key, full_up, serve, self._act_deadline, t0, order)
-        upload = full_up * n_up[key]
         # Eq. 20: a node's queue is compute only; an admitted task adds its d c / f to W.
-        self.work = self.work + np.bincount(key, weights=np.where(ok, serve, 0.0),
-                                            minlength=E * N).reshape(E, N)
+        t_cp, ok, n_up, work = self._admit(key, full_up, serve, self._act_deadline, t0, order)
+        upload = full_up * n_up[key]
+        self.work = work.reshape(E, N)
         # Energy of succeeded tasks only (late ones are dropped at dispatch and cost nothing).
         energy = np.where(ok, w.node_kappa[node] * w.node_hz[node] ** 2 * cycles
                           + sc.channel.tx_power_w * upload, 0.0)
@@ -311,13 +310,14 @@ class BatchedEnv:
         deadline (the shares only shrink as n grows). A rejected task is `late`; its recorded
         t_cp is the one it would have had. Queues are independent, so the loop runs over queue
         positions (at most U * k_pull, usually a handful), vectorised over all (env, node)
-        queues, longest first. Returns (t_cp, admitted, n per queue).
+        queues, longest first. Returns (t_cp, admitted, n per queue, W per queue after the
+        admitted tasks' compute).
         """
         n = key.size
         Q = self.n_envs * self.n_nodes
         t_cp, ok = np.empty(n), np.zeros(n, bool)
         if n == 0:
-            return t_cp, ok, np.zeros(Q)
+            return t_cp, ok, np.zeros(Q), self.work.reshape(-1).copy()
         skey = key[order]
         counts = np.bincount(skey, minlength=Q)
         rank = np.arange(n) - (np.cumsum(counts) - counts)[skey]
@@ -342,24 +342,24 @@ class BatchedEnv:
         for p in range(depth):
             q = n_long[p]                               # queues with more than p tasks
             up, dl = pad_up[:q, p], pad_dl[:q, p]
-            base = work[:q] + pad_s[:q, p]
-            base += t0
+            w_after = work[:q] + pad_s[:q, p]             # W_j + s_j: the queue if admitted
+            base = w_after + t0
             n_new = n_adm[:q] + (up > 0)
             tcp = base + n_new * up
             adm = (tcp <= dl) & (n_new <= cap[:q])
             with np.errstate(divide="ignore", invalid="ignore"):
                 own_cap = np.where(up > 0, (dl - base) / up, np.inf)
             np.copyto(cap[:q], np.minimum(cap[:q], own_cap), where=adm)
-            np.copyto(work[:q], base - t0, where=adm)
+            np.copyto(work[:q], w_after, where=adm)
             np.copyto(n_adm[:q], n_new, where=adm)
             pad_base[:q, p], pad_tcp[:q, p], pad_ok[:q, p] = base, tcp, adm
         # Admitted tasks' final completion uses the final share count of their queue.
         final = pad_base + n_adm[:, None] * pad_up
         pad_tcp = np.where(pad_ok, final, pad_tcp)
         t_cp[order], ok[order] = pad_tcp.reshape(-1)[slot], pad_ok.reshape(-1)[slot]
-        n_queue = np.empty(Q)
-        n_queue[by_len] = n_adm
-        return t_cp, ok, n_queue
+        n_queue, w_queue = np.empty(Q), np.empty(Q)
+        n_queue[by_len], w_queue[by_len] = n_adm, work
+        return t_cp, ok, n_queue, w_queue
 
     def _advance(self) -> None:
         """Nodes work tau seconds; UAVs fly straight toward their area, then hover (model.md §8)."""

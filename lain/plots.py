@@ -52,6 +52,29 @@ def mean_ci(values: np.ndarray) -> tuple[float, float]:
     return float(v.mean()), float(stats.t.ppf(0.975, v.size - 1) * v.std(ddof=1) / np.sqrt(v.size))
 
 
+def unit_values(d: pd.DataFrame, metric: str) -> np.ndarray:
+    """The independent replicates of one method at one setting: for a learned method (rows
+    with a `train_seed`) the mean over the evaluation episodes of each training seed, since the
+    seeds are what is independent (its episodes are shared with every other method and seed);
+    for the others, the episodes."""
+    if "train_seed" in d and d.train_seed.notna().any():
+        return d.groupby("train_seed")[metric].mean().to_numpy()
+    return d[metric].to_numpy()
+
+
+def paired_difference(d: pd.DataFrame, other: pd.DataFrame, metric: str) -> tuple[float, float]:
+    """Mean and 95% half-width of `d` minus `other` on the same evaluation episodes (matched
+    on env and episode): per training seed of `d` the mean paired difference, then the
+    t-interval over those seeds (over the paired episodes if `d` has no training seed)."""
+    key = [c for c in ("env", "episode") if c in d and c in other]
+    o = other.groupby(key)[metric].mean().rename("_other")
+    m = d.join(o, on=key)
+    m = m.assign(_diff=m[metric] - m["_other"]).dropna(subset=["_diff"])
+    if m.empty:
+        return float("nan"), float("nan")
+    return mean_ci(unit_values(m, "_diff"))
+
+
 def x_units(xlabel: str) -> tuple[str, float]:
     """The axis label and value scale a sweep's x values are drawn with: "Bandwidth (Hz)" is
     drawn as "Bandwidth (MHz)" with the values x 1e-6; other labels unchanged (scale 1)."""
@@ -74,7 +97,8 @@ def sweep_label(xlabel: str) -> str:
 
 def sweep_panels(df: pd.DataFrame, x: str, xlabel: str, methods: list[str], title: str, *,
                  x_scale: float | None = None, legend_ncol: int = 4):
-    """Three panels (energy efficiency, completion, latency) vs `x`, mean and 95% interval.
+    """Three panels (energy efficiency, completion, latency) vs `x`, mean and 95% interval
+    (over training seeds for a learned method, over episodes for the others: `unit_values`).
 
     The x values are drawn in the display units of `xlabel` (`x_units`; `x_scale` overrides the
     scale) and the metrics in those of `METRICS` / `METRIC_SCALE`; `df` is not changed. One
@@ -92,7 +116,8 @@ def sweep_panels(df: pd.DataFrame, x: str, xlabel: str, methods: list[str], titl
             d = df[df.method == m]
             if d.empty:
                 continue
-            g = d.groupby(x)[metric].apply(lambda s: mean_ci(s.to_numpy()))
+            g = d.groupby(x)[[c for c in d.columns if c != x]].apply(
+                lambda s: mean_ci(unit_values(s, metric)))
             xs = np.array(g.index, float) * scale
             mu = np.array([v[0] for v in g.values]) * yscale
             hw = np.array([v[1] for v in g.values]) * yscale
@@ -142,6 +167,45 @@ def curve_band(curves: list[pd.DataFrame], x: str = "env_steps", y: str = CURVE_
     ys = np.stack([np.interp(grid, c[x], c[y]) for c in curves])
     stats = [mean_ci(ys[:, i]) for i in range(grid.size)]
     return grid, np.array([s[0] for s in stats]), np.array([s[1] for s in stats])
+
+
+def paired_band(curves: list[pd.DataFrame], reference: list[pd.DataFrame], x: str = "env_steps",
+                y: str = CURVE_Y, points: int = 50):
+    """Mean and 95% band over seeds of `curves` minus `reference`, paired by seed (the i-th
+    curve of each: same seed, so the same training episodes and validation episodes), on a
+    common grid of `x`. Empty if there is no pair."""
+    if all("seed" in c.attrs for c in [*curves, *reference]):     # lain.experiments sets it
+        ref = {r.attrs["seed"]: r for r in reference}
+        pairs = [(c, ref[c.attrs["seed"]]) for c in curves if c.attrs["seed"] in ref]
+    else:
+        pairs = list(zip(curves, reference))
+    pairs = [(c, r) for c, r in pairs if len(c) and len(r)]
+    if not pairs:
+        return np.array([]), np.array([]), np.array([])
+    hi = min(min(c[x].max(), r[x].max()) for c, r in pairs)
+    lo = max(max(c[x].min(), r[x].min()) for c, r in pairs)
+    grid = np.linspace(lo, hi, points) if hi > lo else np.array([lo])
+    d = np.stack([np.interp(grid, c[x], c[y]) - np.interp(grid, r[x], r[y]) for c, r in pairs])
+    stats = [mean_ci(d[:, i]) for i in range(grid.size)]
+    return grid, np.array([s[0] for s in stats]), np.array([s[1] for s in stats])
+
+
+def difference_panel(ax, groups: dict[str, list[pd.DataFrame]], reference: str,
+                     title: str) -> None:
+    """Under a Fig. 4 panel: each group minus the `reference` group, paired by seed, with its
+    95% band over seeds (a band that excludes 0 is a difference the seeds support)."""
+    ax.axhline(0.0, color="0.5", lw=0.8)
+    for i, (label, curves) in enumerate(groups.items()):
+        if label == reference:
+            continue
+        gx, mu, hw = paired_band(curves, groups[reference])
+        if gx.size == 0:
+            continue
+        ax.plot(gx, mu, color=f"C{i}", label=f"{label} - {reference}")
+        ax.fill_between(gx, mu - hw, mu + hw, color=f"C{i}", alpha=0.15, linewidth=0)
+    ax.set(title=title, xlabel="environment steps", ylabel="reward difference (paired by seed)")
+    if len(groups) > 1:
+        ax.legend(fontsize=7)
 
 
 def curves_panel(ax, groups: dict[str, list[pd.DataFrame]], title: str) -> None:

@@ -14,6 +14,13 @@ before any later stage removes its outputs. Otherwise OUT_DIR gets the resolved 
 
 A file whose content does not change keeps its hash, so changing one sweep value reruns only
 the new point's train and evaluate stages, the stages that read that sweep, and the report.
+
+With `--profile-file profile.yaml` (as dvc.yaml calls it) it first checks that file, the lists
+dvc.yaml's matrix and foreach stages were expanded from, against what `python -m lain.experiments
+PROFILE` writes for params.yaml now. If the grid differs (a sweep value, seed or Fig. 4 variant
+was added or removed without `make repro`), it rewrites the file the way lain.experiments does,
+says what changed and exits with status 3 before writing OUT_DIR: the stages dvc expanded are the
+old grid's, so nothing after this stage may run. A second `dvc repro` expands the new grid.
 """
 from __future__ import annotations
 
@@ -22,8 +29,11 @@ import shutil
 import sys
 from pathlib import Path
 
+import yaml
+
 from lain.config import ConfigError, Params, load_params
-from lain.experiments import points, setting_params, settings, variant_params
+from lain.experiments import (points, profile_content, setting_params, settings, variant_params,
+                              write_profile)
 
 SECTIONS = ("scenario", "training", "baselines", "evaluation", "experiments")
 
@@ -65,12 +75,72 @@ def write_resolved(profile: str, out_dir: str | Path, params_path: str | Path = 
     return files
 
 
+# What profile.yaml holds, by key: how each is named in the message.
+GRID = {"profile": "profile", "settings": "settings", "seeds": "seeds",
+        "fig4_variants": "Fig. 4 variants", "points": "sweep points"}
+STALE_PROFILE = 3                    # the exit status when profile.yaml had to be rewritten
+
+
+def _grid_changes(old: dict, new: dict) -> list[str]:
+    """What differs between two profile.yaml contents, e.g. ["settings added: fig7_14000000"]."""
+    out = []
+    for key, label in GRID.items():
+        a, b = old.get(key), new.get(key)
+        if a == b:
+            continue
+        if key == "profile" or not isinstance(a, (list, dict)) or not isinstance(b, (list, dict)):
+            out.append(f"{label}: {a!r} -> {b!r}")
+            continue
+        added = [str(x) for x in b if x not in a]
+        removed = [str(x) for x in a if x not in b]
+        out += [f"{label} {verb}: {', '.join(xs)}" for verb, xs in
+                (("added", added), ("removed", removed)) if xs]
+        if not added and not removed:              # same members: order or content changed
+            out.append(f"{label} changed: {a!r} -> {b!r}")
+    return out
+
+
+def sync_profile(profile: str, profile_file: str | Path = "profile.yaml",
+                 params_path: str | Path = "params.yaml") -> list[str]:
+    """Compare profile_file with what `python -m lain.experiments PROFILE` makes of params_path;
+    where the grid differs, rewrite the file as that command does. Returns what changed ([]: the
+    same grid, and the file is left as it is)."""
+    path = Path(profile_file)
+    new = profile_content(profile, params_path)
+    try:
+        old = yaml.safe_load(path.read_text()) if path.exists() else None
+    except yaml.YAMLError:
+        old = None
+    changes = (_grid_changes(old, new) if isinstance(old, dict)
+               else [f"{path} was missing or unreadable"])
+    if changes:
+        write_profile(profile, params_path, path)
+    return changes
+
+
 def main(argv: list[str] | None = None) -> int:
-    args = sys.argv[1:] if argv is None else argv
+    args = list(sys.argv[1:] if argv is None else argv)
+    profile_file = None
+    if "--profile-file" in args:
+        i = args.index("--profile-file")
+        profile_file = args[i + 1] if i + 1 < len(args) else None
+        del args[i:i + 2]
+        if profile_file is None:
+            args = []
     if len(args) != 2:
-        print("usage: python -m lain.resolve PROFILE OUT_DIR", file=sys.stderr)
+        print("usage: python -m lain.resolve PROFILE OUT_DIR [--profile-file profile.yaml]",
+              file=sys.stderr)
         return 2
     try:
+        if profile_file is not None:
+            changes = sync_profile(args[0], profile_file)
+            if changes:
+                print(f"{profile_file} did not match params.yaml (profile {args[0]!r}): "
+                      + "; ".join(changes) + f".\n{profile_file} has been updated; run "
+                      "`dvc repro` again (or `make repro`; after `dvc exp run`, run that "
+                      "again). The pipeline stops here: the stages dvc expanded this time are "
+                      "the old grid's.", file=sys.stderr)
+                return STALE_PROFILE
         write_resolved(args[0], args[1])
     except ConfigError as exc:
         print(f"ConfigError: {exc}", file=sys.stderr)

@@ -1,10 +1,14 @@
 import os
+import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 from hypothesis import settings
 
 ROOT = Path(__file__).resolve().parents[1]
+BIN = Path(sys.executable).parent
 settings.register_profile("ci", max_examples=25, deadline=None)
 settings.load_profile("ci")
 
@@ -18,3 +22,41 @@ def params():
 @pytest.fixture(autouse=True, scope="session")
 def _repo_cwd():
     os.chdir(ROOT)
+
+
+# --- the smoke pipeline in a scratch copy (tests/test_pipeline.py, tests/test_dispatch.py) ----
+def _project_files() -> list[str]:
+    out = subprocess.run(["git", "ls-files", "-co", "--exclude-standard"], cwd=ROOT, check=True,
+                         capture_output=True, text=True).stdout.split()
+    return [f for f in out if (ROOT / f).is_file()]
+
+
+def _dvc(cwd: Path, *args: str) -> subprocess.CompletedProcess:
+    env = {**os.environ, "PATH": f"{BIN}{os.pathsep}{os.environ['PATH']}"}
+    return subprocess.run([str(BIN / "dvc"), *args], cwd=cwd, env=env, capture_output=True,
+                          text=True, timeout=1800)
+
+
+def scratch_copy(work: Path) -> Path:
+    """The project's files in `work`, set up for the smoke profile, nothing built."""
+    for f in _project_files():
+        dst = work / f
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(ROOT / f, dst)
+    shutil.rmtree(work / "figures", ignore_errors=True)
+    (work / "dvc.lock").unlink(missing_ok=True)          # the committed lock is the default run's
+    subprocess.run([sys.executable, "-m", "lain.experiments", "smoke"], cwd=work, check=True)
+    for args in (["config", "core.no_scm", "true"], ["config", "core.analytics", "false"]):
+        assert _dvc(work, *args).returncode == 0
+    return work
+
+
+@pytest.fixture(scope="session")
+def smoke_build(tmp_path_factory):
+    """One sequential `dvc repro` of the smoke profile, built once for tests/test_pipeline.py
+    and tests/test_dispatch.py (which compares a parallel build with it). Tests that change it
+    restore it."""
+    work = scratch_copy(tmp_path_factory.mktemp("pipeline"))
+    run = _dvc(work, "repro")
+    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+    return work, run

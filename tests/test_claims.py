@@ -6,6 +6,7 @@ from scipy import stats
 
 from lain.claims import _final, _steps_to, flattening, sweep_claims
 from lain.experiments import CURVE_Y
+from lain.plots import mean_ci, paired_band, paired_difference, unit_values
 
 
 def curve(rewards, step=1600):
@@ -85,3 +86,33 @@ def test_latency_claim_is_judged_on_every_bandwidth(latency, verdict):
     f7.loc[(f7.x < 1e7) & (f7.method == "dhappo"), "avg_latency_s"] = 0.5
     (claim,) = [c for c in sweep_claims({"fig7": f7}) if c.claim == "Latency at every bandwidth"]
     assert claim.verdict == verdict
+
+
+def test_intervals_are_over_training_seeds_and_differences_paired():
+    # two training seeds x three shared episodes; the baseline on the same three episodes
+    ours = pd.DataFrame({"train_seed": [0, 0, 0, 1, 1, 1], "env": [0, 1, 2] * 2,
+                         "episode": 0, "completion_ratio": [.8, .7, .9, .6, .5, .7]})
+    base = pd.DataFrame({"env": [0, 1, 2], "episode": 0, "completion_ratio": [.7, .6, .8]})
+    np.testing.assert_allclose(unit_values(ours, "completion_ratio"), [0.8, 0.6])  # seed means
+    np.testing.assert_allclose(unit_values(base, "completion_ratio"), [.7, .6, .8])  # episodes
+    # per seed the paired differences are +0.1 (each episode) and -0.1: mean 0, t over 2 seeds
+    mu, hw = paired_difference(ours, base, "completion_ratio")
+    assert mu == pytest.approx(0.0, abs=1e-12)
+    assert hw == pytest.approx(mean_ci(np.array([0.1, -0.1]))[1])
+    # pairs are matched on (env, episode), not on row order
+    shuffled = base.iloc[::-1]
+    assert paired_difference(ours, shuffled, "completion_ratio")[0] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_fig4_differences_are_paired_by_seed():
+    def run(seed, rewards):
+        c = curve(rewards)
+        c.attrs["seed"] = seed
+        return c
+    ref = [run(0, [0, 1, 2]), run(1, [10, 11, 12])]
+    # given in the other order: matched on the seed, so the differences are +1 and +3
+    var = [run(1, [13, 14, 15]), run(0, [1, 2, 3])]
+    grid, mu, hw = paired_band(var, ref, points=3)
+    np.testing.assert_allclose(grid, [1600, 3200, 4800])
+    np.testing.assert_allclose(mu, [2.0, 2.0, 2.0])
+    np.testing.assert_allclose(hw, mean_ci(np.array([1.0, 3.0]))[1])

@@ -162,8 +162,9 @@ def test_a_saturated_node_computes_nearly_all_the_time(params):
        t0=st.sampled_from([0.0, 3.0]))
 def test_admission_agrees_with_the_shares(params, seed, n, n_queues, t0):
     """On random slots: every admitted task meets its deadline at the final shares (B over the
-    uploads admitted at its node), and no rejected task could join the tasks admitted before it,
-    at the share it would then get, without it or one of them missing its deadline."""
+    uploads admitted at its node), W grows by the admitted tasks' compute only, and no rejected
+    task could join the tasks admitted before it, at the share it would then get, without it or
+    one of them missing its deadline."""
     rng = np.random.default_rng(seed)
     env = BatchedEnv(params.scenario, n_envs=2, seed=0)
     env.reset()
@@ -173,13 +174,16 @@ def test_admission_agrees_with_the_shares(params, seed, n, n_queues, t0):
     serve = rng.uniform(0.01, 0.3, n)
     dl = t0 + rng.uniform(0.05, 3.0, n)
     order = np.argsort(key, kind="stable")
-    t_cp, ok, n_up = env._admit(key, up, serve, dl, t0, order)
+    t_cp, ok, n_up, w_after = env._admit(key, up, serve, dl, t0, order)
     w0 = env.work.reshape(-1)
+    untouched = np.setdiff1d(np.arange(w0.size), key)
+    np.testing.assert_array_equal(w_after[untouched], w0[untouched])   # no task: W unchanged
     for q in np.unique(key):
         idx = order[key[order] == q]                     # this queue's tasks in FIFO order
         adm = idx[ok[idx]]
         n_final = (up[adm] > 0).sum()
         assert n_up[q] == n_final
+        np.testing.assert_allclose(w_after[q], w0[q] + serve[adm].sum())    # Eq. 20: compute only
         w = w0[q] + np.cumsum(serve[adm]) - serve[adm]   # compute queued before each
         np.testing.assert_allclose(t_cp[adm], t0 + n_final * up[adm] + w + serve[adm])
         assert (t_cp[adm] <= dl[adm] + 1e-12).all()

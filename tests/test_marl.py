@@ -17,7 +17,7 @@ import torch
 
 from lain.config import load_params, with_overrides
 from lain.marl import CheckpointError, load_policy, train, train_seeds
-from lain.marl.actors import (DiffusionActor, MLPActor, act_all, log_prob_and_entropy,
+from lain.marl.actors import (DiffusionActor, MLPActor, StackedActors, act_all, log_prob_and_entropy,
                               masked_probs, sample_actions, slot_log_prob_and_entropy)
 from lain.marl.buffer import gae
 from lain.marl.happo import AgentBatch, agent_ratio, happo_actor_loss, next_factor
@@ -491,6 +491,29 @@ def test_act_all_deterministic_uses_zero_latent():
     assert torch.equal(a1[:, 1], want)
 
 
+SLOTS = (slice(0, 4), slice(2, 6), slice(3, 7))   # where a slot's (present, size, slack) are
+
+
+@pytest.mark.parametrize("make", [lambda: MLPActor(7, 4, 5, 16, "tanh"),
+                                  lambda: DiffusionActor(7, 4, 5, 16, "selu", 3, 3),
+                                  lambda: MLPActor(7, 4, 5, 16, "relu", SLOTS),
+                                  lambda: DiffusionActor(7, 4, 5, 16, "tanh", 3, 3, SLOTS)])
+def test_stacked_actors_equal_each_actor_on_its_own(make):
+    """Acting batches the agents' actors (one matmul per layer for all agents): the same
+    logits as each actor on its own observation, and a snapshot, not a live view."""
+    torch.manual_seed(0)
+    actors = torch.nn.ModuleList(make() for _ in range(3))
+    obs, noise = torch.randn(6, 3, 7), torch.randn(6, 3, actors[0].noise_dim)
+    stacked = StackedActors(actors)
+    want = torch.stack([a(obs[:, u], noise[:, u]).logits for u, a in enumerate(actors)], 1)
+    torch.testing.assert_close(stacked.logits(obs, noise), want, rtol=1e-5, atol=1e-6)
+    before = stacked.logits(obs, noise)
+    with torch.no_grad():
+        for p in actors.parameters():
+            p.add_(1.0)
+    assert torch.equal(stacked.logits(obs, noise), before)
+
+
 def test_mlp_actor_starts_near_uniform():
     actor = MLPActor(7, 4, 5, 16, "relu")
     p = masked_probs(actor(torch.randn(10, 7)).logits, torch.ones(10, 5, 4))
@@ -524,3 +547,19 @@ def test_seeds_trained_side_by_side_equal_sequential_runs(base_params, tmp_path)
             for k in a:
                 assert torch.equal(a[k], b[k]), k
     assert not side[0].curve()["policy_loss"].equals(side[1].curve()["policy_loss"])
+
+
+def test_shared_head_applies_one_mapping_to_every_slot():
+    """The shared head: every slot's logits are the same mapping of the actor's features and
+    that slot's own task features (present, size, slack, position), checked by hand."""
+    torch.manual_seed(0)
+    actor = MLPActor(7, 4, 5, 16, "tanh", SLOTS)
+    obs = torch.randn(3, 7)
+    base = actor(obs).logits                                   # (3, 5, 4)
+    assert base.shape == (3, 5, 4)
+    head = actor.slot_head
+    h = actor.body(obs)
+    f = head.slot_features(obs)                                # (3, 4, 4)
+    for k in range(4):   # by hand: W_2 act(W_h h + W_f f_k + b_1) + b_2
+        z = head.act(head.h_in(h) + f[:, k] @ head.f_in.weight.t())
+        torch.testing.assert_close(base[:, :, k], head.out(z))

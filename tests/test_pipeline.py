@@ -5,8 +5,6 @@ byte-identical, and a broken params.yaml stops the pipeline with the ConfigError
 the earlier outputs stay as they were.
 """
 import hashlib
-import os
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -14,20 +12,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-ROOT = Path(__file__).resolve().parents[1]
-BIN = Path(sys.executable).parent
-
-
-def _project_files() -> list[str]:
-    out = subprocess.run(["git", "ls-files", "-co", "--exclude-standard"], cwd=ROOT, check=True,
-                         capture_output=True, text=True).stdout.split()
-    return [f for f in out if (ROOT / f).is_file()]
-
-
-def _dvc(cwd: Path, *args: str) -> subprocess.CompletedProcess:
-    env = {**os.environ, "PATH": f"{BIN}{os.pathsep}{os.environ['PATH']}"}
-    return subprocess.run([str(BIN / "dvc"), *args], cwd=cwd, env=env, capture_output=True,
-                          text=True, timeout=1800)
+from conftest import BIN, ROOT, _dvc, _project_files, scratch_copy  # noqa: F401 (shared)
 
 
 def _digests(folder: Path) -> dict[str, str]:
@@ -35,21 +20,9 @@ def _digests(folder: Path) -> dict[str, str]:
             for p in sorted(folder.iterdir()) if p.suffix in (".pdf", ".png", ".md", ".csv")}
 
 
-@pytest.fixture(scope="module")
-def smoke(tmp_path_factory):
-    work = tmp_path_factory.mktemp("pipeline")
-    for f in _project_files():
-        dst = work / f
-        dst.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copy2(ROOT / f, dst)
-    shutil.rmtree(work / "figures", ignore_errors=True)
-    (work / "dvc.lock").unlink(missing_ok=True)          # the committed lock is the default run's
-    subprocess.run([sys.executable, "-m", "lain.experiments", "smoke"], cwd=work, check=True)
-    for args in (["config", "core.no_scm", "true"], ["config", "core.analytics", "false"]):
-        assert _dvc(work, *args).returncode == 0
-    run = _dvc(work, "repro")
-    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
-    return work
+@pytest.fixture
+def smoke(smoke_build):
+    return smoke_build[0]
 
 
 def test_every_figure_is_produced(smoke):

@@ -2,6 +2,7 @@
 import json
 
 import pytest
+import yaml
 
 from lain.config import ConfigError, load_params, with_overrides
 from lain.resolve import main, resolved_files, write_resolved
@@ -55,3 +56,35 @@ def test_broken_params_leave_the_previous_output_alone(tmp_path, capsys):
     assert main(["no-such-profile", str(out)]) == 1
     assert "ConfigError" in capsys.readouterr().err
     assert main([]) == 2
+
+
+def test_a_stale_profile_yaml_is_rewritten_and_stops_before_writing(tmp_path, capsys,
+                                                                   monkeypatch):
+    # plain `dvc repro` after a sweep edit: the stages were expanded from the old profile.yaml
+    from lain.experiments import profile_content, write_profile
+    text = open("params.yaml").read()
+    monkeypatch.chdir(tmp_path)
+    open("params.yaml", "w").write(text)
+    write_profile("smoke")
+    assert main(["smoke", "out", "--profile-file", "profile.yaml"]) == 0
+    before = {p: p.read_text() for p in (tmp_path / "out").rglob("*.json")}
+    assert "    sweeps.fig7.values: [1.8e7]\n" in text
+    open("params.yaml", "w").write(text.replace("    sweeps.fig7.values: [1.8e7]\n",
+                                                "    sweeps.fig7.values: [1.4e7, 1.8e7]\n"))
+    capsys.readouterr()
+    assert main(["smoke", "out", "--profile-file", "profile.yaml"]) == 3
+    err = capsys.readouterr().err
+    assert "settings added: fig7_14000000; sweep points added: fig7-14000000" in err
+    assert "profile.yaml has been updated; run `dvc repro` again (or `make repro`" in err
+    assert {p: p.read_text() for p in (tmp_path / "out").rglob("*.json")} == before
+    assert yaml.safe_load(open("profile.yaml")) == profile_content("smoke")
+    assert main(["smoke", "out", "--profile-file", "profile.yaml"]) == 0     # the second run
+    assert (tmp_path / "out" / "settings" / "fig7_14000000.json").exists()
+    # a removed seed or variant is named too; without --profile-file nothing is checked
+    open("params.yaml", "w").write(text.replace("experiments.fig4_variants: [act_relu, lat_16]",
+                                                "experiments.fig4_variants: [act_relu]"))
+    assert main(["smoke", "out"]) == 0
+    assert main(["smoke", "out", "--profile-file", "profile.yaml"]) == 3
+    err = capsys.readouterr().err
+    assert "Fig. 4 variants removed: lat_16" in err and "settings removed: fig7_14000000" in err
+    assert main(["smoke", "out", "--profile-file"]) == 2

@@ -23,8 +23,9 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor, nn
 
-__all__ = ["ActorOut", "MLPActor", "DiffusionActor", "make_actor", "masked_probs",
+__all__ = ["ActorOut", "MLPActor", "DiffusionActor", "SlotHead", "make_actor", "masked_probs",
            "slot_log_prob_and_entropy", "log_prob_and_entropy", "sample_actions", "act_all",
+           "StackedActors",
            "vp_alpha_bar"]
 
 ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU, "sigmoid": nn.Sigmoid, "selu": nn.SELU,
@@ -56,17 +57,54 @@ def _mlp(n_in: int, hidden: int, activation: str, layer_norm: bool = True) -> nn
     return nn.Sequential(*layers)
 
 
+class SlotHead(nn.Module):
+    """The logits of every task slot from ONE set of weights (training.actor_head: shared):
+        logits[:, :, k] = W_2 act(W_h h + W_f f_k + b_1) + b_2,
+    h the actor's features (B, hidden), f_k = (present, size, slack, k / k_pull) slot k's task
+    read from the observation. Every slot's experience then trains the same weights, where
+    the per-slot head (a Linear to n_dest * k_pull) learns each slot's mapping on its own."""
+
+    def __init__(self, hidden: int, n_dest: int, k_pull: int, slots: tuple[slice, ...],
+                 activation: str):
+        super().__init__()
+        gain = nn.init.calculate_gain(activation)
+        self.n_dest, self.k_pull, self.slots = n_dest, k_pull, slots
+        self.h_in = _linear(hidden, hidden, gain)
+        self.f_in = nn.Linear(len(slots) + 1, hidden, bias=False)
+        nn.init.orthogonal_(self.f_in.weight, gain=gain)
+        self.act = ACTIVATIONS[activation]()
+        self.out = _linear(hidden, n_dest, gain=0.01)             # HARL: near-uniform at start
+        self.register_buffer("position", torch.arange(k_pull, dtype=torch.float32) / k_pull,
+                             persistent=False)
+
+    def slot_features(self, obs: Tensor) -> Tensor:
+        """(..., k_pull, n_slot_features + 1) from observations (..., obs_dim)."""
+        pos = self.position.expand(*obs.shape[:-1], self.k_pull)
+        return torch.stack([obs[..., s] for s in self.slots] + [pos], dim=-1)
+
+    def forward(self, h: Tensor, obs: Tensor) -> Tensor:
+        z = self.act(self.h_in(h).unsqueeze(1) + self.f_in(self.slot_features(obs)))
+        return self.out(z).transpose(1, 2).contiguous()            # (B, n_dest, k_pull)
+
+
 class MLPActor(nn.Module):
     noise_dim = 0
 
-    def __init__(self, obs_dim: int, k_pull: int, n_dest: int, hidden: int, activation: str):
+    def __init__(self, obs_dim: int, k_pull: int, n_dest: int, hidden: int, activation: str,
+                 slots: tuple[slice, ...] | None = None):
         super().__init__()
         self.k_pull, self.n_dest = k_pull, n_dest
         self.body = _mlp(obs_dim, hidden, activation)
-        self.head = _linear(hidden, n_dest * k_pull, gain=0.01)   # HARL: near-uniform at start
+        if slots is None:
+            self.head = _linear(hidden, n_dest * k_pull, gain=0.01)   # HARL: near-uniform at start
+        else:
+            self.slot_head = SlotHead(hidden, n_dest, k_pull, slots, activation)
 
     def forward(self, obs: Tensor, noise: Tensor | None = None) -> ActorOut:
-        return ActorOut(self.head(self.body(obs)).view(-1, self.n_dest, self.k_pull))
+        h = self.body(obs)
+        if hasattr(self, "slot_head"):
+            return ActorOut(self.slot_head(h, obs))
+        return ActorOut(self.head(h).view(-1, self.n_dest, self.k_pull))
 
     def aux_loss(self, out: ActorOut, target: Tensor, weight: Tensor,
                  generator: torch.Generator | None) -> Tensor:
@@ -94,7 +132,7 @@ class DiffusionActor(nn.Module):
     TIME_DIM = 16
 
     def __init__(self, obs_dim: int, k_pull: int, n_dest: int, hidden: int, activation: str,
-                 latent_dim: int, steps: int):
+                 latent_dim: int, steps: int, slots: tuple[slice, ...] | None = None):
         super().__init__()
         self.k_pull, self.n_dest, self.noise_dim, self.steps = k_pull, n_dest, latent_dim, steps
         gain = nn.init.calculate_gain(activation)
@@ -110,8 +148,12 @@ class DiffusionActor(nn.Module):
         nn.init.orthogonal_(self.d_cond.weight, gain=gain)
         self.d_hidden = _linear(hidden, hidden, gain)
         self.d_out = _linear(hidden, latent_dim, gain=1.0)
-        self.decoder = nn.Sequential(_linear(latent_dim, hidden, gain), act(),         # psi
-                                     _linear(hidden, n_dest * k_pull, gain=0.01))
+        if slots is None:                                                              # psi
+            self.decoder = nn.Sequential(_linear(latent_dim, hidden, gain), act(),
+                                         _linear(hidden, n_dest * k_pull, gain=0.01))
+        else:   # psi(z_0) -> features, then the shared head with each slot's task
+            self.decoder = nn.Sequential(_linear(latent_dim, hidden, gain), act())
+            self.slot_head = SlotHead(hidden, n_dest, k_pull, slots, activation)
         abar = vp_alpha_bar(steps)
         self.register_buffer("abar", abar.float(), persistent=False)
         self.register_buffer("t_emb", sinusoidal(torch.arange(1, steps + 1), self.TIME_DIM),
@@ -138,7 +180,10 @@ class DiffusionActor(nn.Module):
             if i > 0:   # DDIM (eta = 0): back to t - 1 along the line through z_t and z_0
                 a, b = self.ddim[i]
                 z = (z * a).add_(z0, alpha=b)
-        logits = self.decoder(z0).view(-1, self.n_dest, self.k_pull)
+        if hasattr(self, "slot_head"):
+            logits = self.slot_head(self.decoder(z0), obs)
+        else:
+            logits = self.decoder(z0).view(-1, self.n_dest, self.k_pull)
         return ActorOut(logits, features=cond, time_h=time_h, latent=z0)
 
     def aux_loss(self, out: ActorOut, target: Tensor, weight: Tensor,
@@ -158,11 +203,15 @@ class DiffusionActor(nn.Module):
 
 
 def make_actor(method: str, obs_dim: int, k_pull: int, n_dest: int, hidden: int,
-               activation: str, latent_dim: int, steps: int) -> nn.Module:
+               activation: str, latent_dim: int, steps: int,
+               slots: tuple[slice, ...] | None = None) -> nn.Module:
+    """`slots`: where each task slot's features sit in the observation (present, size, slack),
+    for the shared head (training.actor_head: shared); None: the per-slot head."""
     if method == "happo":
-        return MLPActor(obs_dim, k_pull, n_dest, hidden, activation)
+        return MLPActor(obs_dim, k_pull, n_dest, hidden, activation, slots)
     if method == "dhappo":
-        return DiffusionActor(obs_dim, k_pull, n_dest, hidden, activation, latent_dim, steps)
+        return DiffusionActor(obs_dim, k_pull, n_dest, hidden, activation, latent_dim, steps,
+                              slots)
     raise ValueError(f"method: must be one of ('happo', 'dhappo'), got {method!r}")
 
 
@@ -243,25 +292,123 @@ def sample_actions(logits: Tensor, allowed: Tensor, generator: torch.Generator |
     return (cum <= thr.unsqueeze(1)).sum(1)
 
 
+# --- every agent's actor in one batched pass (acting only) --------------------------------------
+class _Stacked:
+    """Layer-by-layer copies of U modules of the same shape, applied to (U, B, n) at once with
+    batched matmuls. One op per layer instead of one per layer and agent: torch's per-op
+    overhead, not arithmetic, is what acting costs at these batch sizes."""
+
+    def __init__(self, modules: list[nn.Module]):
+        first = modules[0]
+        if isinstance(first, nn.Linear):
+            self.kind = "linear"
+            self.w = torch.stack([m.weight.t() for m in modules])                   # (U, in, out)
+            self.b = None if first.bias is None else torch.stack([m.bias for m in modules])[:, None]
+        elif isinstance(first, nn.LayerNorm):
+            self.kind, self.shape, self.eps = "norm", first.normalized_shape, first.eps
+            self.w = torch.stack([m.weight for m in modules])[:, None]              # (U, 1, n)
+            self.b = torch.stack([m.bias for m in modules])[:, None]
+        elif isinstance(first, SlotHead):
+            self.kind, self.head = "slot_head", first
+            self.h_in, self.out = _Stacked([m.h_in for m in modules]), _Stacked([m.out for m in modules])
+            self.f_in = torch.stack([m.f_in.weight.t() for m in modules])           # (U, F, W)
+        elif isinstance(first, nn.Sequential):
+            self.kind = "seq"
+            self.parts = [_Stacked([m[i] for m in modules]) for i in range(len(first))]
+        else:                                       # an activation: the same for every agent
+            self.kind, self.fn = "elementwise", first
+
+    def __call__(self, x: Tensor, obs: Tensor | None = None) -> Tensor:
+        if self.kind == "slot_head":     # x (U, E, hidden), obs (U, E, obs_dim) -> (U, E, K, D)
+            U, E = x.shape[:2]
+            f = self.head.slot_features(obs).reshape(U, -1, self.f_in.shape[1])   # (U, E K, F)
+            z = torch.bmm(f, self.f_in).view(U, E, self.head.k_pull, -1)
+            z = self.head.act(z + self.h_in(x).unsqueeze(2)).view(U, E * self.head.k_pull, -1)
+            return self.out(z).view(U, E, self.head.k_pull, -1)
+        if self.kind == "linear":
+            return torch.bmm(x, self.w) if self.b is None else torch.baddbmm(self.b, x, self.w)
+        if self.kind == "norm":
+            return torch.addcmul(self.b, nn.functional.layer_norm(x, self.shape, eps=self.eps),
+                                 self.w)
+        if self.kind == "seq":
+            for part in self.parts:
+                x = part(x)
+            return x
+        return self.fn(x)
+
+
+class StackedActors:
+    """The U actors' forward pass for acting, batched over agents: logits (E, U, D, K) from obs
+    (E, U, obs_dim) and noise (E, U, noise_dim). A snapshot of the weights: build a new one
+    after the actors change (HAPPO does so after every update). Same outputs as calling each
+    actor on its own, up to float rounding (tested)."""
+
+    @torch.no_grad()
+    def __init__(self, actors):
+        actors = list(actors)
+        first = actors[0]
+        self.n_agents, self.noise_dim = len(actors), first.noise_dim
+        self.n_dest, self.k_pull = first.n_dest, first.k_pull
+        self.device = next(first.parameters()).device
+        part = lambda name: _Stacked([getattr(a, name) for a in actors])   # noqa: E731
+        if isinstance(first, DiffusionActor):
+            self.diffusion, self.steps, self.ddim, self.act = True, first.steps, first.ddim, first.act
+            self.encoder, self.d_cond, self.d_z, self.d_hidden, self.d_out, self.decoder = (
+                part(n) for n in ("encoder", "d_cond", "d_z", "d_hidden", "d_out", "decoder"))
+            # the time terms do not depend on the observation: once per snapshot (U, K, hidden)
+            t_emb = first.t_emb.expand(len(actors), *first.t_emb.shape)
+            self.time_h = part("time_mlp")(t_emb) + self.d_z.b
+            self.d_z.b = None
+        else:
+            self.diffusion = False
+            self.body = part("body")
+        self.slot_head = part("slot_head") if hasattr(first, "slot_head") else None
+        if self.slot_head is None and not self.diffusion:
+            self.head = part("head")
+
+    @torch.no_grad()
+    def logits(self, obs: Tensor, noise: Tensor) -> Tensor:
+        x = obs.transpose(0, 1)                                  # (U, E, obs_dim)
+        E = obs.shape[0]
+        if not self.diffusion:
+            h = self.body(x)
+            if self.slot_head is not None:
+                return self.slot_head(h, x).permute(1, 0, 3, 2)   # (E, U, D, K)
+            out = self.head(h)
+        else:
+            cond = self.d_cond(self.encoder(x))                  # (U, E, hidden)
+            z = noise.transpose(0, 1)
+            for i in reversed(range(self.steps)):
+                h = self.act(self.d_z(z) + (cond + self.time_h[:, i:i + 1]))
+                z0 = self.d_out(self.act(self.d_hidden(h)))
+                if i > 0:
+                    a, b = self.ddim[i]
+                    z = (z * a).add_(z0, alpha=b)
+            out = self.decoder(z0)
+            if self.slot_head is not None:
+                return self.slot_head(out, x).permute(1, 0, 3, 2)
+        return out.view(self.n_agents, E, self.n_dest, self.k_pull).transpose(0, 1)
+
+
 @torch.no_grad()
 def act_all(actors, obs: Tensor, allowed: Tensor, generator: torch.Generator | None,
             deterministic: bool = False) -> tuple[Tensor, Tensor]:
-    """Every agent's own actor on its own observation.
+    """Every agent's own actor on its own observation (`actors`: the actors, or a
+    StackedActors snapshot of them, which saves rebuilding it on every call).
 
     obs (E, U, obs_dim), allowed (E, U, n_dest, k_pull) -> actions (E, U, k_pull) and the noise
     they were drawn with (E, U, noise_dim). Deterministic: argmax under the mask and, for the
     diffusion actor, the prior's mode z_K = 0 as the latent. Random draws come from `generator`
     on the CPU, so a run is reproducible whatever the device.
     """
+    stacked = actors if isinstance(actors, StackedActors) else StackedActors(actors)
     E, U = obs.shape[:2]
-    noise_dim = actors[0].noise_dim
-    device = next(actors[0].parameters()).device
-    noise = torch.zeros(E, U, noise_dim)
-    if noise_dim and not deterministic:
-        noise = torch.randn(E, U, noise_dim, generator=generator)
+    noise = torch.zeros(E, U, stacked.noise_dim)
+    if stacked.noise_dim and not deterministic:
+        noise = torch.randn(E, U, stacked.noise_dim, generator=generator)
+    device = stacked.device
     noise, obs, allowed = noise.to(device), obs.to(device), allowed.to(device)
-    logits = torch.stack([actor(obs[:, u], noise[:, u]).logits for u, actor in enumerate(actors)],
-                         dim=1)                                  # (E, U, D, K)
+    logits = stacked.logits(obs, noise)                          # (E, U, D, K)
     flat = lambda x: x.reshape(E * U, *x.shape[2:])              # noqa: E731
     actions = sample_actions(flat(logits), flat(allowed), generator, deterministic)
     return actions.view(E, U, -1), noise

@@ -22,7 +22,7 @@ from lain.marl.train import METHODS, Runner
 
 __all__ = ["bench_train", "TARGETS"]
 
-TARGETS = {"happo": 4000.0, "dhappo": 1000.0}     # env-steps/s asked for on a 2-core CPU
+TARGETS = {"happo": 5000.0, "dhappo": 2500.0}     # env-steps/s asked for, one core
 BENCH_SIZES = {"scenario.n_uavs": 6, "training.hidden": 128, "training.latent_dim": 32,
                "training.diffusion_steps": 5}
 

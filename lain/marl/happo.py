@@ -20,7 +20,7 @@ import torch
 from torch import Tensor, nn
 
 from lain.config import Training
-from lain.marl.actors import act_all, make_actor, slot_log_prob_and_entropy
+from lain.marl.actors import StackedActors, act_all, make_actor, slot_log_prob_and_entropy
 from lain.marl.buffer import Rollout, gae
 from lain.marl.critic import ValueNorm, VCritic, value_loss
 from lain.marl.flat import FlatParams
@@ -42,6 +42,24 @@ class Sizes:
     activation: str
     latent_dim: int
     diffusion_steps: int
+    actor_head: str = "per_slot"     # training.actor_head (defaults: checkpoints made before it)
+    n_areas: int = 0                 # locates the task-slot features in the observation
+
+    def slots(self) -> tuple[slice, ...] | None:
+        """Where the shared head reads each slot's task (present, size, slack); None for the
+        per-slot head."""
+        if self.actor_head != "shared":
+            return None
+        if self.n_areas < 1:
+            raise ValueError("training.actor_head: 'shared' needs the env's n_areas (where the "
+                             "task slots sit in the observation)")
+        from lain.env import obs_layout
+        layout = obs_layout(self.n_areas, self.n_dest, self.k_pull)
+        return tuple(layout[k] for k in ("task_present", "task_size", "task_slack"))
+
+    def make_actor(self) -> nn.Module:
+        return make_actor(self.method, self.obs_dim, self.k_pull, self.n_dest, self.hidden,
+                          self.activation, self.latent_dim, self.diffusion_steps, self.slots())
 
 
 # --- the formulas of HAPPO, kept short on purpose ---------------------------------------------
@@ -107,10 +125,8 @@ class HAPPO:
     def __init__(self, sizes: Sizes, cfg: Training, device: torch.device | str = "cpu"):
         self.sizes, self.cfg, self.device = sizes, cfg, torch.device(device)
         s = sizes
-        self.actors = nn.ModuleList(
-            make_actor(s.method, s.obs_dim, s.k_pull, s.n_dest, s.hidden, s.activation,
-                       s.latent_dim, s.diffusion_steps) for _ in range(s.n_agents)
-        ).to(self.device)                                   # one actor per agent: no sharing
+        self.actors = nn.ModuleList(s.make_actor() for _ in range(s.n_agents)
+                                    ).to(self.device)       # one actor per agent: no sharing
         self.critic = VCritic(s.state_dim, s.hidden, s.activation).to(self.device)
         self.value_norm = ValueNorm().to(self.device) if cfg.value_norm else None
         self.actor_flat = [FlatParams(a) for a in self.actors]
@@ -120,6 +136,8 @@ class HAPPO:
                            for f in self.actor_flat]
         self.critic_opt = torch.optim.Adam([self.critic_flat.param], lr=cfg.critic_lr, eps=1e-5)
         self.trace: list | None = None   # tests: set to [] to record (agent, factor it was given)
+        self._acting: StackedActors | None = None   # the actors batched for acting, rebuilt
+                                                    # after every change of their weights
 
     @property
     def noise_dim(self) -> int:
@@ -128,7 +146,13 @@ class HAPPO:
     # --- acting ------------------------------------------------------------------------------
     def act(self, obs: Tensor, allowed: Tensor, generator: torch.Generator | None,
             deterministic: bool = False) -> tuple[Tensor, Tensor]:
-        return act_all(self.actors, obs, allowed, generator, deterministic)
+        return act_all(self.acting(), obs, allowed, generator, deterministic)
+
+    def acting(self) -> StackedActors:
+        """The actors batched for acting, as they are now (rebuilt after an update)."""
+        if self._acting is None:
+            self._acting = StackedActors(self.actors)
+        return self._acting
 
     @torch.no_grad()
     def values(self, state: Tensor) -> Tensor:
@@ -143,6 +167,7 @@ class HAPPO:
     # --- learning ----------------------------------------------------------------------------
     def update(self, ro: Rollout, rng: np.random.Generator, generator: torch.Generator) -> dict:
         cfg = self.cfg
+        self._acting = None                              # the weights change below
         ro = ro.to(self.device)
         values = self.value_norm.denormalize(ro.values) if self.value_norm else ro.values
         adv, returns = gae(ro.rewards, values, ro.dones, cfg.gamma, cfg.gae_lambda)
@@ -235,6 +260,7 @@ class HAPPO:
                 "critic_opt": self.critic_opt.state_dict()}
 
     def load_state_dict(self, sd: dict) -> None:
+        self._acting = None
         for a, s in zip(self.actors, sd["actors"], strict=True):
             a.load_state_dict(s)
         self.critic.load_state_dict(sd["critic"])

@@ -7,7 +7,9 @@ never the test episodes). References on the same validation episodes: LB-RBO's a
 coordinated greedy's completion. Per run: the env-steps until the validation completion first
 reaches each reference (NaN if it never does), the wall seconds to get there (the run's wall
 time per env-step times those steps: validation included, start-up excluded), and the plateau,
-the mean validation completion over the last fifth of the updates. Medians over seeds per
+the mean validation completion over the last fifth of the updates, and the env-steps and wall
+seconds until the run first comes within PLATEAU_TOLERANCE of its own plateau. Wall and CPU
+seconds are the whole run's (validation after every update included). Medians over seeds per
 method.
 """
 from __future__ import annotations
@@ -23,7 +25,11 @@ import numpy as np
 
 from lain.config import Params, load_params, with_overrides
 
-__all__ = ["bench_learn", "steps_to"]
+__all__ = ["bench_learn", "steps_to", "PLATEAU_TOLERANCE"]
+
+# "Reached its plateau": the validation completion first comes within this of the run's own
+# plateau (half a completion point: about the noise of one validation on 16 episodes).
+PLATEAU_TOLERANCE = 0.005
 
 
 def steps_to(curve, level: float, column: str = "val_completion_ratio") -> float:
@@ -32,11 +38,12 @@ def steps_to(curve, level: float, column: str = "val_completion_ratio") -> float
     return float(curve.env_steps.iloc[hit[0]]) if hit.size else float("nan")
 
 
-def _train_timed(method: str, params: Params, seed: int, out_dir: Path) -> tuple[float, object]:
+def _train_timed(method: str, params: Params, seed: int, out_dir: Path
+                 ) -> tuple[float, float, object]:
     from lain.marl import train
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     res = train(method, params, seed, out_dir, progress=False)
-    return time.perf_counter() - t0, res.curve()
+    return time.perf_counter() - t0, time.process_time() - c0, res.curve()
 
 
 def _median(v):
@@ -48,7 +55,8 @@ def bench_learn(methods=("happo", "dhappo"), seeds=(0, 1, 2), steps: int | None 
                 workers: int = 2, params: Params | None = None,
                 overrides: dict | None = None) -> dict:
     """Train every (method, seed) with validation after every update; see the module docstring.
-    Returns {"bench", "machine", "settings", "references", "rows", "medians"}."""
+    Returns {"bench", "machine", "settings", "references", "rows", "medians", "curves"}
+    (curves: per "method/seed", the validation completion against env-steps)."""
     import os
     import platform
 
@@ -71,13 +79,18 @@ def bench_learn(methods=("happo", "dhappo"), seeds=(0, 1, 2), steps: int | None 
                 done = [f.result() for f in futures]
         else:
             done = [_train_timed(m, p, s, Path(tmp) / m / str(s)) for m, s in jobs]
-    rows = []
-    for (m, s), (wall, curve) in zip(jobs, done):
+    rows, curves = [], {}
+    for (m, s), (wall, cpu, curve) in zip(jobs, done):
+        curves[f"{m}/{s}"] = {"env_steps": curve.env_steps.tolist(),
+                              "val_completion_ratio": curve.val_completion_ratio.tolist()}
         per_step = wall / max(float(curve.env_steps.iloc[-1]), 1.0)
         n = max(1, len(curve) // 5)
+        plateau = float(curve.val_completion_ratio.iloc[-n:].mean())
         row = {"method": m, "seed": s, "env_steps": int(curve.env_steps.iloc[-1]),
-               "wall_s": wall, "plateau_completion": float(curve.val_completion_ratio.iloc[-n:].mean()),
+               "wall_s": wall, "cpu_s": cpu, "plateau_completion": plateau,
                "final_completion": float(curve.val_completion_ratio.iloc[-1])}
+        k = steps_to(curve, plateau - PLATEAU_TOLERANCE)
+        row["steps_to_plateau"], row["wall_s_to_plateau"] = k, k * per_step
         for ref, level in refs.items():
             k = steps_to(curve, level)
             row[f"steps_to_{ref}"] = k
@@ -96,4 +109,4 @@ def bench_learn(methods=("happo", "dhappo"), seeds=(0, 1, 2), steps: int | None 
                 f"{workers} run(s) at once")
     machine = f"{platform.machine()}, {os.cpu_count()} cpu, load {os.getloadavg()[0]:.2f}"
     return {"bench": "learn", "machine": machine, "settings": settings, "references": refs,
-            "rows": rows, "medians": medians}
+            "rows": rows, "medians": medians, "curves": curves}

@@ -11,17 +11,18 @@ import numpy as np
 import torch
 from torch import nn
 
-from lain.marl.actors import act_all, make_actor
+from lain.marl.actors import StackedActors, act_all
 from lain.marl.checkpoint import CheckpointError, read_checkpoint
 from lain.marl.happo import Sizes
 
-__all__ = ["LearnedOffloader", "load_policy"]
+__all__ = ["LearnedOffloader", "load_policy", "step_actions"]
 
 
 class LearnedOffloader:
     def __init__(self, sizes: Sizes, actors: nn.ModuleList, deterministic: bool = True,
                  seed: int = 0, source: str = "checkpoint"):
         self.sizes, self.actors, self.deterministic = sizes, actors.eval(), deterministic
+        self.acting = StackedActors(self.actors)          # the weights stay fixed from here
         self.generator = torch.Generator().manual_seed(seed)
         self.source = source
 
@@ -37,10 +38,16 @@ class LearnedOffloader:
 
     def __call__(self, env, step) -> np.ndarray:
         self.check(env)
-        obs = torch.from_numpy(np.asarray(step.obs, dtype=np.float32))
-        allowed = torch.from_numpy(np.asarray(step.action_mask, dtype=bool)).transpose(-1, -2)
-        actions, _ = act_all(self.actors, obs, allowed, self.generator, self.deterministic)
-        return actions.cpu().numpy()
+        return step_actions(self.acting, step, self.generator, self.deterministic)
+
+
+def step_actions(acting: StackedActors, step, generator: torch.Generator | None,
+                 deterministic: bool) -> np.ndarray:
+    """The actors' destinations (n_envs, U, k_pull) for an env Step: what an evaluated policy
+    sees (step.obs, step.action_mask), here and in training's validation."""
+    obs = torch.from_numpy(np.asarray(step.obs, dtype=np.float32))
+    allowed = torch.from_numpy(np.asarray(step.action_mask, dtype=bool)).transpose(-1, -2)
+    return act_all(acting, obs, allowed, generator, deterministic)[0].cpu().numpy()
 
 
 def load_policy(checkpoint_path: str | Path, device: str = "cpu", deterministic: bool = True,
@@ -54,10 +61,7 @@ def load_policy(checkpoint_path: str | Path, device: str = "cpu", deterministic:
     ck = read_checkpoint(checkpoint_path)
     try:
         sizes = Sizes(**ck["sizes"])
-        actors = nn.ModuleList(
-            make_actor(sizes.method, sizes.obs_dim, sizes.k_pull, sizes.n_dest, sizes.hidden,
-                       sizes.activation, sizes.latent_dim, sizes.diffusion_steps)
-            for _ in range(sizes.n_agents))
+        actors = nn.ModuleList(sizes.make_actor() for _ in range(sizes.n_agents))
         for actor, sd in zip(actors, ck["algo"]["actors"], strict=True):
             actor.load_state_dict(sd)
     except (KeyError, TypeError, ValueError, RuntimeError) as exc:

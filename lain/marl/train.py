@@ -9,9 +9,11 @@ the uninterrupted run would have done.
 """
 from __future__ import annotations
 
+import hashlib
 import math
 import multiprocessing
 import time
+import warnings
 from collections import defaultdict
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
@@ -27,9 +29,10 @@ from lain.config import Params
 from lain.marl.buffer import Rollout
 from lain.marl.checkpoint import CheckpointError, read_checkpoint, save_checkpoint
 from lain.marl.happo import HAPPO, Sizes
+from lain.marl.policy import step_actions
 
 __all__ = ["METHODS", "Runner", "TrainResult", "train", "train_seeds", "resolve_device",
-           "CURVE_METRICS", "VALIDATION_PREFIX"]
+           "CURVE_METRICS", "VALIDATION_PREFIX", "TRAINING_CODE", "code_fingerprint", "FOREIGN"]
 
 METHODS = ("happo", "dhappo")
 CURVE_METRICS = ("episode_reward", "energy_efficiency_bit_per_j", "completion_ratio",
@@ -43,6 +46,27 @@ RESUMABLE_KEYS = ("total_env_steps", "checkpoint_every_updates", "torch_threads"
                   "eval_every_updates")
 
 EnvFactory = Callable[[int], Any]      # update index -> a BatchedEnv-like object
+
+# The source a run's weights depend on besides its identity (the params): what training imports
+# from lain, as paths under lain/. The same list as the train stages' code deps in dvc.yaml
+# (tested), so that "same code" means the same to dvc and to a resumed run. config.py is not in
+# it: what it decides reaches a run through the params in its identity.
+TRAINING_CODE = ("marl", "env.py", "world.py", "channel.py", "energy.py", "auction.py",
+                 "assigners.py", "experiments.py")
+# What train() does with a checkpoint in out_dir it cannot simply continue (see train()).
+FOREIGN = ("raise", "restart")
+
+
+def code_fingerprint() -> str:
+    """sha256 over TRAINING_CODE's .py files (relative path and content, in sorted order)."""
+    root = Path(__file__).resolve().parents[1]
+    h = hashlib.sha256()
+    for rel in TRAINING_CODE:
+        path = root / rel
+        for f in (sorted(path.glob("*.py")) if path.is_dir() else [path]):
+            h.update(f.relative_to(root).as_posix().encode() + b"\0")
+            h.update(f.read_bytes() + b"\0")
+    return h.hexdigest()
 
 
 def resolve_device(name: str) -> torch.device:
@@ -98,7 +122,9 @@ class Runner:
         self._env = self.make_env(0)
         e = self._env
         self.sizes = Sizes(method, e.n_agents, e.obs_dim, e.state_dim, e.k_pull, e.n_dest,
-                           cfg.hidden, cfg.activation, cfg.latent_dim, cfg.diffusion_steps)
+                           cfg.hidden, cfg.activation, cfg.latent_dim, cfg.diffusion_steps,
+                           cfg.actor_head, getattr(e, "n_areas", 0))   # only the shared
+                                                                       # head needs n_areas
         # Network initialisation from the run's seed, without touching the process's RNG: every
         # later draw uses the run's own generators below, so nothing global is read or changed.
         with torch.random.fork_rng(devices=[]):
@@ -107,6 +133,7 @@ class Runner:
         self.rng = np.random.default_rng(seed)           # agent order, minibatches
         self.gen = torch.Generator().manual_seed(seed)   # action sampling, diffusion noise
         self.update_idx, self.env_steps = 0, 0
+        self.code = code_fingerprint()
         self._val_env = None                             # the validation episodes, made once
         self.curve: list[dict] = []
         self.timing: dict[str, float] = defaultdict(float)
@@ -167,12 +194,8 @@ class Runner:
             ev, sc = self.params.evaluation, self.params.scenario
             self._val_env = BatchedEnv(sc, ev.episodes, ev.validation_seed, assigner=sc.assigner)
 
-        def policy(env, step):
-            obs = torch.from_numpy(np.asarray(step.obs, dtype=np.float32))
-            allowed = torch.from_numpy(np.asarray(step.action_mask, dtype=bool)).transpose(-1, -2)
-            return self.algo.act(obs, allowed, None, deterministic=True)[0].cpu().numpy()
-
-        m = run(self._val_env, policy)
+        acting = self.algo.acting()
+        m = run(self._val_env, lambda env, step: step_actions(acting, step, None, True))
         self.timing["validate_s"] += time.perf_counter() - t0
         return {VALIDATION_PREFIX + k: float(m[k].mean()) for k in CURVE_METRICS}
 
@@ -196,23 +219,55 @@ class Runner:
         return {"identity": run_identity(self.method, self.params, self.seed),
                 "sizes": asdict(self.sizes), "algo": self.algo.state_dict(),
                 "rng": {"numpy": self.rng.bit_generator.state, "torch": self.gen.get_state()},
-                "update": self.update_idx, "env_steps": self.env_steps, "curve": self.curve}
+                "update": self.update_idx, "env_steps": self.env_steps, "curve": self.curve,
+                "n_updates": self.n_updates(), "code": self.code}
 
     def save(self, path: str | Path) -> Path:
         return save_checkpoint(path, self.state_dict())
 
+    def _foreign(self, ck: dict, path: str | Path) -> str | None:
+        """Why checkpoint `ck` is another run's (None: it is this run's)."""
+        diffs = _differences(ck["identity"], run_identity(self.method, self.params, self.seed))
+        if diffs:
+            return (f"{path}: belongs to another run: " + "; ".join(diffs[:8])
+                    + ("; ..." if len(diffs) > 8 else ""))
+        if ck["sizes"] != asdict(self.sizes):
+            return (f"{path}: network sizes {ck['sizes']} differ from this environment's "
+                    f"{asdict(self.sizes)}")
+        return None
+
+    def stale(self, path: str | Path) -> str | None:
+        """Why the checkpoint at `path` is not an interrupted run of this run and this code, to
+        be continued (None: it is). What train(foreign="restart") discards."""
+        try:
+            ck = read_checkpoint(path)
+            why = self._foreign(ck, path)
+            if why:
+                return why
+            done, planned, now = int(ck["update"]), ck.get("n_updates"), self.n_updates()
+        except CheckpointError as exc:
+            return str(exc)
+        except (KeyError, TypeError, ValueError) as exc:
+            return f"{path}: incompatible checkpoint ({type(exc).__name__}: {exc})"
+        if ck.get("code") != self.code:
+            return f"{path}: written by other training code ({', '.join(TRAINING_CODE)} changed)"
+        if done >= now:
+            return f"{path}: already at update {done} of the {now} asked for"
+        if planned is None or done >= planned:
+            return f"{path}: a finished run (update {done} of its {planned})"
+        return None
+
     def load(self, path: str | Path) -> None:
         ck = read_checkpoint(path)
         try:
-            diffs = _differences(ck["identity"], run_identity(self.method, self.params, self.seed))
-            if diffs:
-                raise CheckpointError(
-                    f"{path}: belongs to another run, cannot resume: " + "; ".join(diffs[:8])
-                    + ("; ..." if len(diffs) > 8 else "")
-                    + ". Use another out_dir, or delete the checkpoint to start over.")
-            if ck["sizes"] != asdict(self.sizes):
-                raise CheckpointError(f"{path}: network sizes {ck['sizes']} differ from this "
-                                      f"environment's {asdict(self.sizes)}")
+            why = self._foreign(ck, path)
+            if why:
+                raise CheckpointError(f"{why}. Cannot resume: use another out_dir, or delete the "
+                                      "checkpoint to start over.")
+            if ck.get("code") != self.code:
+                warnings.warn(f"{path}: written by other training code (the fingerprint of "
+                              f"{', '.join(TRAINING_CODE)} under lain/ differs); resuming it "
+                              "anyway", stacklevel=3)
             self.algo.load_state_dict(ck["algo"])
             rng = ck["rng"]
             self.rng.bit_generator.state = rng["numpy"]
@@ -247,15 +302,26 @@ def _write_curve(path: Path, rows: list[dict]) -> None:
 
 
 def train(method: str, params: Params, seed: int, out_dir: str | Path, *, progress: bool = True,
-          make_env: EnvFactory | None = None) -> TrainResult:
+          make_env: EnvFactory | None = None, foreign: str = "raise") -> TrainResult:
     """Train `method` ('happo' | 'dhappo') for params.training.total_env_steps env-steps.
 
     Writes out_dir/curve.csv (one row per update) and out_dir/checkpoint.pt (every
     checkpoint_every_updates updates and at the end). If out_dir already holds a checkpoint of
     the same run (method, seed, scenario and training settings other than RESUMABLE_KEYS), the
-    run continues from it; a checkpoint of another run, or an unreadable one, raises
-    CheckpointError. `make_env(update)` replaces the BatchedEnv factory (tests).
+    run continues from it. `foreign` says what happens otherwise:
+
+    - "raise" (interactive use): a checkpoint of another run, or an unreadable one, raises
+      CheckpointError; one written by other training code (code_fingerprint()) is resumed with
+      a warning; a finished one is continued if more updates are asked for.
+    - "restart" (the pipeline, whose outputs persist between runs): only an interrupted run of
+      this run and this code is resumed. Any other checkpoint (another run's, unreadable, other
+      code, finished, or at or past the updates asked for) and its curve.csv are discarded, with
+      a one-line note, and training starts over.
+
+    `make_env(update)` replaces the BatchedEnv factory (tests).
     """
+    if foreign not in FOREIGN:
+        raise ValueError(f"foreign: must be one of {FOREIGN}, got {foreign!r}")
     cfg = params.training
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -263,8 +329,16 @@ def train(method: str, params: Params, seed: int, out_dir: str | Path, *, progre
     torch.set_num_threads(cfg.torch_threads)         # process-wide: set here, at the entry point
     runner = Runner(method, params, seed, make_env)
     if ckpt.exists():
-        runner.load(ckpt)
+        why = runner.stale(ckpt) if foreign == "restart" else None
+        if why:
+            print(f"{why}: discarded, training starts over", flush=True)
+            for f in (ckpt, curve_csv):
+                f.unlink(missing_ok=True)
+        else:
+            runner.load(ckpt)
     n_updates = runner.n_updates()
+    if 0 < runner.update_idx < n_updates:
+        print(f"{ckpt}: resuming from update {runner.update_idx} of {n_updates}", flush=True)
     with tqdm(total=n_updates * runner.steps_per_update, initial=runner.env_steps,
               disable=not progress, desc=method, unit="step", dynamic_ncols=True) as bar:
         while runner.update_idx < n_updates:
@@ -284,23 +358,25 @@ def train(method: str, params: Params, seed: int, out_dir: str | Path, *, progre
 
 
 def train_seeds(method: str, params: Params, seeds: tuple[int, ...] | list[int],
-                out_root: str | Path, *, workers: int = 1,
-                progress: bool = True) -> dict[int, TrainResult]:
+                out_root: str | Path, *, workers: int = 1, progress: bool = True,
+                foreign: str = "raise") -> dict[int, TrainResult]:
     """train() once per seed into out_root/<seed>, up to `workers` runs at once.
 
     Each run is single-threaded (training.torch_threads), so on a machine with n cores n runs
     side by side take about the time of one. Runs go to separate spawned processes and each
     depends only on its own seed, so the results equal sequential training. An interrupted
-    call resumes, run by run, from the checkpoints.
+    call resumes, run by run, from the checkpoints. `foreign`: as in train().
     """
     out_root, seeds = Path(out_root), [int(s) for s in seeds]
     workers = max(1, min(workers, len(seeds)))
     if workers == 1:
-        return {s: train(method, params, s, out_root / str(s), progress=progress) for s in seeds}
+        return {s: train(method, params, s, out_root / str(s), progress=progress, foreign=foreign)
+                for s in seeds}
     pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
     with pool, tqdm(total=len(seeds), disable=not progress, desc=f"{method} seeds",
                     unit="run") as bar:
-        futures = {s: pool.submit(train, method, params, s, out_root / str(s), progress=False)
+        futures = {s: pool.submit(train, method, params, s, out_root / str(s), progress=False,
+                                  foreign=foreign)
                    for s in seeds}
         results = {}
         for s, future in futures.items():
