@@ -97,7 +97,10 @@ def test_pushed_models_pull_into_a_fresh_clone_and_nothing_retrains(smoke, tmp_p
 
 
 def test_interrupted_train_stage_resumes_from_its_checkpoint(tmp_path):
-    steps = 6000                                         # 15 updates of the smoke profile's 400
+    # 50 updates of the smoke profile's 400 env-steps: long enough that Ctrl-C lands mid-run
+    # (on SIGINT papermill shuts the kernel down, gracefully first: a run with only seconds
+    # left may finish meanwhile)
+    steps = 20000
     work = _smoke_copy(tmp_path / "work", edit=lambda text: text.replace(
         "    training.total_env_steps: 800\n", f"    training.total_env_steps: {steps}\n", 1))
     assert STAGE in _dvc(work, "stage", "list").stdout
@@ -106,7 +109,7 @@ def test_interrupted_train_stage_resumes_from_its_checkpoint(tmp_path):
     from lain.marl.checkpoint import CheckpointError, read_checkpoint
     params = setting_params(load_params(work / "params.yaml", profile="smoke"), "default")
     n_updates = steps // (params.training.n_envs * params.scenario.slots)
-    assert n_updates == 15 and params.training.checkpoint_every_updates == 1
+    assert n_updates == 50 and params.training.checkpoint_every_updates == 1
 
     ckpt = work / "models" / "happo" / "default" / "0" / "checkpoint.pt"
     log = open(tmp_path / "first.log", "w")
@@ -165,7 +168,7 @@ def test_a_sweep_edit_stops_plain_dvc_repro_until_profile_yaml_is_updated(smoke)
         said = run.stdout + run.stderr
         assert run.returncode != 0, said[-3000:]
         assert "settings added: fig7_14000000" in run.stderr, said[-3000:]
-        assert ("profile.yaml has been updated; run `dvc repro` again (or `make repro`)"
+        assert ("profile.yaml has been updated; run `dvc repro` again (or `make repro`"
                 in run.stderr), said[-3000:]
         assert "Running stage 'params'" in run.stdout and run.stdout.count("Running stage") == 1
         assert time.monotonic() - start < 120                          # it stops at once

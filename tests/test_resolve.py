@@ -19,7 +19,8 @@ def test_every_setting_variant_and_point_has_its_file(params):
     assert json.loads(files["settings/default.json"])["scenario"] == \
         json.loads(files["sections/scenario.json"])
     variant = json.loads(files["variants/hid_64.json"])
-    assert variant["training"]["hidden"] == 64 and variant["seeds"] == [0, 1]
+    assert variant["training"]["hidden"] == 64
+    assert variant["seeds"] == list(params.experiments.seeds)
     point = json.loads(files["points/fig6-0.3.json"])
     assert point == {"sweep": "fig6", "setting": "fig6_0.3", "x": 0.3,
                      "key": "scenario.task.size_mean_mbit"}
