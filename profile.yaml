@@ -18,6 +18,7 @@ settings:
 seeds:
 - 0
 - 1
+- 2
 fig4_variants:
 - act_relu
 - act_sigmoid
