@@ -127,6 +127,15 @@ def test_interrupted_train_stage_resumes_from_its_checkpoint(tmp_path):
         assert time.monotonic() < deadline, "no checkpoint at update 2 in time"
         time.sleep(0.5)
     os.killpg(first.pid, signal.SIGINT)                  # Ctrl-C in the terminal
+    # On SIGINT papermill asks its kernel (in a session of its own) to shut down gracefully,
+    # which a busy kernel may honour only after the cell: kill it too, as a crash would.
+    for pid in os.listdir("/proc"):
+        try:
+            if (pid.isdigit() and b"ipykernel_launcher" in Path(f"/proc/{pid}/cmdline").read_bytes()
+                    and Path(os.readlink(f"/proc/{pid}/cwd")).resolve() == work.resolve()):
+                os.kill(int(pid), signal.SIGKILL)
+        except OSError:
+            pass
     try:
         assert first.wait(timeout=120) != 0
     finally:
