@@ -13,18 +13,13 @@ import pytest
 import yaml
 
 from lain import dispatch
-from conftest import scratch_copy
+from conftest import _dvc, scratch_copy
 
 BIN = Path(sys.executable).parent
 
 
 def _env() -> dict:
     return {**os.environ, "PATH": f"{BIN}{os.pathsep}{os.environ['PATH']}"}
-
-
-def _dvc(cwd: Path, *args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([str(BIN / "dvc"), *args], cwd=cwd, env=_env(), capture_output=True,
-                          text=True, timeout=1800)
 
 
 def _dispatch(cwd: Path, *args: str) -> subprocess.CompletedProcess:
