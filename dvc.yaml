@@ -91,7 +91,9 @@ stages:
       - figures/baselines_fig7.png:
           cache: false
 
-  # --- learned methods: one run per method x setting x seed (lain/experiments.py) ----------
+  # --- learned methods: one run per method x trained setting x seed (lain/experiments.py) ---
+  # A trained setting (a policy) is every setting, or with experiments.policy_per: uav_count
+  # one per number of UAVs, trained over all settings of that count (policies/<setting>.json).
   # The models persist (dvc leaves them in place when it reruns a stage), so that an interrupted
   # stage resumes from its last checkpoint; `-p foreign restart` makes train() resume only an
   # interrupted run of the same run and training code, and start over from anything else.
@@ -99,7 +101,7 @@ stages:
   train:
     matrix:
       method: [happo, dhappo]
-      setting: ${settings}
+      setting: ${policies}
       seed: ${seeds}
     cmd: >-
       papermill notebooks/train.ipynb runs/train/${item.method}-${item.setting}-${item.seed}.ipynb
@@ -107,7 +109,7 @@ stages:
       -p setting ${item.setting} -p seed ${item.seed} -p progress False -p foreign restart
       -p out_dir models/${item.method}/${item.setting}/${item.seed}
     deps:
-      - runs/resolved/settings/${item.setting}.json
+      - runs/resolved/policies/${item.setting}.json
       - notebooks/train.ipynb
       - lain/marl
       - lain/env.py
@@ -148,7 +150,8 @@ stages:
       - models/fig4/${item.variant}:
           persist: true
 
-  # One point of a sweep: the five methods and the references on the evaluation episodes.
+  # One point of a sweep: the five methods and the references on the evaluation episodes; the
+  # learned methods play the checkpoints of the point's policy.
   evaluate:
     foreach: ${points}
     do:
@@ -163,8 +166,8 @@ stages:
         - runs/resolved/sections/evaluation.json
         - notebooks/evaluate.ipynb
         - lain
-        - models/happo/${item.setting}
-        - models/dhappo/${item.setting}
+        - models/happo/${item.policy}
+        - models/dhappo/${item.policy}
       outs:
         - runs/evaluate/${key}.ipynb
         - results/${item.sweep}/${item.setting}.csv

@@ -85,10 +85,11 @@ training:                     # HAPPO / D-HAPPO (model.md §10); HARL's HAPPO de
   n_envs: 16                  # episodes collected in parallel (BatchedEnv, no subprocesses); one update
                               # = one whole episode of each: n_envs * scenario.slots env-steps (HARL's
                               # n_rollout_threads x episode_length, here 16 x 100)
-  total_env_steps: 32000      # env-steps per run (one = one slot of one episode): 20 updates; sized so
-                              # that `make repro` (3 seeds, 2 stages at once) fits ~60 min on 2 cores;
-                              # the learners' validation completion is then 1-2 points below its
-                              # plateau, reached at ~40-80k (README, Budgets; python -m lain.bench learn)
+  total_env_steps: 48000      # env-steps per run (one = one slot of one episode): 30 updates; sized so
+                              # that `make repro` (5 policies x 3 seeds, 2 stages at once) fits 75 min
+                              # on 2 cores. By `python -m lain.bench learn` D-HAPPO is at its plateau
+                              # well before; HAPPO's six-UAV policy is still 0-2 points below its
+                              # 120k level (README, Budgets)
   ppo_epochs: 5               # HARL default (ppo_epoch = critic_epoch = 5); used for actors and critic
   minibatch_size: 128         # Table II: batch size 128 = Alg. 3's minibatch D. Actor: <= 128 of that
                               # agent's transitions with an active task slot (inactive ones carry no
@@ -140,8 +141,16 @@ sweeps:                       # Figs. 5-7 (model.md §11)
 experiments:                  # what the pipeline trains (lain/experiments.py)
   seeds: [0, 1, 2]            # training seeds per (method, setting): the independent unit of every
                               # interval drawn for a learned method (curves and Figs. 5-7)
-  parallel_runs: 2            # Fig. 4 stages train their seeds this many at once (one process
-                              # and one thread each; results equal sequential training)
+  parallel_runs: 1            # Fig. 4 stages train their seeds this many at once (one process
+                              # and one thread each; results equal sequential training). 1: `make
+                              # repro` already runs one stage per core (JOBS=2 here); 2 suits JOBS=1
+  policy_per: uav_count       # setting | uav_count (model.md §11). uav_count: one policy per number
+                              # of UAVs (5 instead of 14 trained settings): the six-UAV policy
+                              # `default` is trained over the default scenario and every Fig. 6
+                              # task size and Fig. 7 bandwidth in turn and plays all of them. It
+                              # is what lets every policy train to its plateau within the default
+                              # budget (README, Budgets). setting: one policy per setting (the
+                              # paper's reading; the paper profile)
   fig4_variants: [act_relu, act_sigmoid, act_selu, act_leaky_relu, lr_1e-4, lr_1e-3, lr_5e-3,
                   hid_64, hid_256, hid_512, hid_1024, lat_8, lat_16, lat_64, lat_128]
   fig4:                       # Fig. 4: D-HAPPO on the default setting, one change each (model.md §11)
@@ -173,13 +182,15 @@ profiles:                     # dotted overrides; `make repro PROFILE=smoke` sel
     sweeps.fig5.values: [2, 6]
     sweeps.fig6.values: [1.1]
     sweeps.fig7.values: [1.8e7]
-  default:                    # what `make repro` runs: sized to fit ~60 min on 2 cores (README, Budgets)
-    # Fig. 4 without hidden 1024: at 5.5 min per run here it alone would take ~10 of the 60 min.
+  default:                    # what `make repro` runs: sized to fit 75 min on 2 cores (README, Budgets)
+    # Fig. 4 without hidden 512 and 1024: at ~10x and ~30x a default run's cost here (measured:
+    # 3 hid_512 runs at 32k env-steps took 19 min) they alone would take ~25 of the 75 min.
     experiments.fig4_variants: [act_relu, act_sigmoid, act_selu, act_leaky_relu, lr_1e-4, lr_1e-3,
-                                lr_5e-3, hid_64, hid_256, hid_512, lat_8, lat_16, lat_64, lat_128]
+                                lr_5e-3, hid_64, hid_256, lat_8, lat_16, lat_64, lat_128]
   paper:                      # the paper's budget: 4M env-steps per run, 5 seeds (weeks on 2 cores)
     training.n_envs: 32
     training.total_env_steps: 4000000
     training.checkpoint_every_updates: 20
     experiments.seeds: [0, 1, 2, 3, 4]
     evaluation.episodes: 32
+    experiments.policy_per: setting

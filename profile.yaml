@@ -15,6 +15,12 @@ settings:
 - fig7_6000000
 - fig7_14000000
 - fig7_18000000
+policies:
+- default
+- fig5_2
+- fig5_4
+- fig5_8
+- fig5_10
 seeds:
 - 0
 - 1
@@ -29,7 +35,6 @@ fig4_variants:
 - lr_5e-3
 - hid_64
 - hid_256
-- hid_512
 - lat_8
 - lat_16
 - lat_64
@@ -38,45 +43,60 @@ points:
   fig5-2:
     sweep: fig5
     setting: fig5_2
+    policy: fig5_2
   fig5-4:
     sweep: fig5
     setting: fig5_4
+    policy: fig5_4
   fig5-default:
     sweep: fig5
     setting: default
+    policy: default
   fig5-8:
     sweep: fig5
     setting: fig5_8
+    policy: fig5_8
   fig5-10:
     sweep: fig5
     setting: fig5_10
+    policy: fig5_10
   fig6-0.3:
     sweep: fig6
     setting: fig6_0.3
+    policy: default
   fig6-0.5:
     sweep: fig6
     setting: fig6_0.5
+    policy: default
   fig6-0.7:
     sweep: fig6
     setting: fig6_0.7
+    policy: default
   fig6-0.9:
     sweep: fig6
     setting: fig6_0.9
+    policy: default
   fig6-1.1:
     sweep: fig6
     setting: fig6_1.1
+    policy: default
   fig7-2000000:
     sweep: fig7
     setting: fig7_2000000
+    policy: default
   fig7-6000000:
     sweep: fig7
     setting: fig7_6000000
+    policy: default
   fig7-default:
     sweep: fig7
     setting: default
+    policy: default
   fig7-14000000:
     sweep: fig7
     setting: fig7_14000000
+    policy: default
   fig7-18000000:
     sweep: fig7
     setting: fig7_18000000
+    policy: default

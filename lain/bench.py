@@ -37,7 +37,6 @@ def _median_time(fn, repeats: int) -> float:
 def bench_env(repeats: int = 3, slots: int = 100) -> dict:
     """Agent-steps/s of BatchedEnv (random masked actions) at n_envs 1, 64, 512, and of the
     same scenario stepped one episode at a time through the PettingZoo wrapper."""
-    from lain.config import load_params
     from lain.env import BatchedEnv
     from lain.pz import parallel_env
 
@@ -139,7 +138,6 @@ def bench_bound(repeats: int = 3) -> dict:
     1000, vcg + LB-RBO's offloader), median of `repeats`: pull="fifo" (the default), pull="any",
     and fifo with the bandwidth terms (one run)."""
     from lain.bounds import _episode_lp
-    from lain.config import load_params
     from lain.evaluate import evaluate
     params = load_params()
     env = evaluate("vcg+lb-rbo", params, episodes=1, seed=params.evaluation.seed,

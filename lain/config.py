@@ -257,6 +257,10 @@ class Experiments(Strict):
     fig4: dict[str, Variant] = Field(default_factory=dict)
     fig4_variants: tuple[str, ...] = ()                  # which fig4 entries the profile trains
     parallel_runs: int = Field(default=1, ge=1)          # Fig. 4 seeds trained at once
+    # setting: one policy per setting of Figs. 5-7; uav_count: one policy per number of UAVs
+    # (the only setting key that changes the observation and action sizes), trained over every
+    # setting with that count (lain.experiments.policy_settings)
+    policy_per: Literal["setting", "uav_count"] = "setting"
 
     @model_validator(mode="after")
     def _variants_exist(self) -> "Experiments":
@@ -391,6 +395,24 @@ def parse_overrides(items: list[str] | tuple[str, ...]) -> dict[str, Any]:
     return out
 
 
+def _flat_profile(profile: Mapping[str, Any], raw: Any, prefix: str = "") -> dict[str, Any]:
+    """A profile's overrides as dotted keys. Nested entries (`training: {total_env_steps: N}`,
+    which `dvc exp run -S profiles.P.training.total_env_steps=N` writes) become dotted keys down
+    to a value that is not a mapping of plain keys of a mapping in params: a mapping whose keys
+    are dotted (a Fig. 4 variant's overrides) or that params does not hold stays one value.
+    Where both give a key, the nested entry wins (it is the one `dvc exp run -S` just set)."""
+    dotted: dict[str, Any] = {}
+    nested: dict[str, Any] = {}
+    for key, value in profile.items():
+        node = raw.get(key) if isinstance(raw, dict) and "." not in str(key) else None
+        if (isinstance(value, dict) and isinstance(node, dict) and value
+                and not any("." in str(k) for k in value)):
+            nested.update(_flat_profile(value, node, f"{prefix}{key}."))
+        else:
+            dotted[f"{prefix}{key}"] = value
+    return {**dotted, **nested}
+
+
 def load_params(path: str | Path = "params.yaml", overrides: Mapping[str, Any] | None = None,
                 profile: str | None = None) -> Params:
     """Read params.yaml; then a profile's overrides (if named), then explicit overrides."""
@@ -405,7 +427,8 @@ def load_params(path: str | Path = "params.yaml", overrides: Mapping[str, Any] |
     if profile is not None:
         if profile not in params.profiles:
             raise ConfigError(f"profile: must be one of {sorted(params.profiles)}, got {profile!r}")
-        params = with_overrides(params, params.profiles[profile] or {})
+        params = with_overrides(params, _flat_profile(params.profiles[profile] or {},
+                                                      params.model_dump(mode="python")))
     return with_overrides(params, overrides)
 
 

@@ -28,6 +28,11 @@ __all__ = ["BatchedEnv", "Step", "SlotView", "STATUS", "Assigner", "nearest_area
 # Task states; WAITING becomes EXPIRED or PENDING when the episode ends.
 WAITING, SUCCEEDED, LATE, EXPIRED, PENDING = range(5)
 STATUS = ("waiting", "succeeded", "late", "expired", "pending")
+# The observation's fixed scales (obs_layout): a link rate of 200 Mbit/s (10 MHz at
+# log2(1 + SNR) = 20, the range of the default scenario) and a task of 1 Mbit read as 1.
+RATE_REF = 2.0e8
+SIZE_REF = 1.0e6
+
 
 @dataclass
 class Step:
@@ -66,13 +71,15 @@ def _layout(widths) -> dict[str, slice]:
 def obs_layout(n_areas: int, n_dest: int, k_pull: int) -> dict[str, slice]:
     """The named parts of an agent's observation, in order (the one place it is written):
     position (x, y) / region; inside its assigned area; t / T; its area's valid waiting tasks /
-    k_pull; assigned area one-hot (M); per destination: usable (the mask), log2(1 + SNR) / 20
-    (0 for local), the node's remaining work W / tau capped at 10; per task slot: present,
-    size / max size, time to deadline / (tau x max relative deadline). The critic's state is
+    k_pull; assigned area one-hot (M); per destination: usable (the mask), the link's rate alone
+    on its band, B log2(1 + SNR) / RATE_REF (0 for local), the node's remaining work W / tau
+    capped at 10; per task slot: present, size / SIZE_REF, time to deadline / (tau x max relative
+    deadline). Rate and size are on fixed scales, not the scenario's, so that one policy can serve
+    settings of other bandwidths and task sizes and tell them apart. The critic's state is
     every agent's observation, then every node's W / tau, every area's waiting tasks / k_pull
     and t / T (`BatchedEnv.state_layout`)."""
     return _layout([("position", 2), ("inside", 1), ("time", 1), ("area_waiting", 1),
-                    ("area", n_areas), ("dest_usable", n_dest), ("dest_se", n_dest),
+                    ("area", n_areas), ("dest_usable", n_dest), ("dest_rate", n_dest),
                     ("dest_work", n_dest), ("task_present", k_pull), ("task_size", k_pull),
                     ("task_slack", k_pull)])
 
@@ -119,7 +126,6 @@ class BatchedEnv:
         self._metrics: list[pd.DataFrame] = []
         self._ledgers: list[pd.DataFrame] = []
         self._insides: list[pd.DataFrame] = []
-        self._size_norm = sc.task.size_mean_mbit * 1e6 * (1 + sc.task.size_rel_halfwidth)
         self._slack_norm = sc.slot_s * sc.task.deadline_slots_max
 
     # --- episode boundaries ---------------------------------------------------------------
@@ -543,11 +549,11 @@ class BatchedEnv:
         obs[:, :, L["dest_usable"]] = self._avail
         se = np.take_along_axis(self._se, np.broadcast_to(w.dest_node, (E, U, D)), axis=2)
         se[:, :, 0] = 0.0                                             # local: no link
-        obs[:, :, L["dest_se"]] = se / 20.0
+        obs[:, :, L["dest_rate"]] = se * (sc.channel.bandwidth_hz / RATE_REF)
         obs[:, :, L["dest_work"]] = np.minimum(self.work[:, w.dest_node] / tau, 10.0)
         task = np.zeros((3, E * U * K), np.float32)
         task[0, self._act_idx] = 1.0
-        task[1, self._act_idx] = self._act_bits / self._size_norm
+        task[1, self._act_idx] = self._act_bits / SIZE_REF
         task[2, self._act_idx] = (self._act_deadline - self.t * tau) / self._slack_norm
         task = task.reshape(3, E, U, K)
         for i, name in enumerate(("task_present", "task_size", "task_slack")):

@@ -3,9 +3,12 @@
 A *setting* is a scenario of Figs. 5-7: `default`, or one sweep value, named
 `<sweep>_<value>` (e.g. `fig5_2`, `fig6_0.3`); a sweep value equal to the default scenario's is
 the `default` setting. A *variant* is a Fig. 4 D-HAPPO training change (params.yaml
-`experiments.fig4`). Learned methods are trained per setting: the number of UAVs changes the
-observation and action sizes, so one policy cannot serve Fig. 5, and per-setting training is
-also the paper's reading ("train and evaluate under each configuration").
+`experiments.fig4`). A *policy* is a trained setting: the setting whose name its checkpoints
+carry (models/<method>/<policy>/<seed>). With `experiments.policy_per: setting` (the paper's
+reading, "train and evaluate under each configuration") every setting is a policy. With
+`uav_count` one policy serves every setting of the same number of UAVs (the only key that
+changes the observation and action sizes) and is trained over all of them in turn: `default`
+serves the default scenario and every Fig. 6 and Fig. 7 point, `fig5_N` the N-UAV point.
 """
 from __future__ import annotations
 
@@ -13,7 +16,7 @@ from pathlib import Path
 
 import yaml
 
-from lain.config import ConfigError, Params, load_params, with_overrides
+from lain.config import ConfigError, Params, Scenario, load_params, with_overrides
 
 MODELS = Path("models")
 # What learning curves are drawn and judged on: the reward of the deterministic policy on the
@@ -38,9 +41,10 @@ def point_name(params: Params, sweep: str, value: float) -> str:
 
 def points(params: Params) -> dict[str, dict]:
     """Every sweep point of the profile: {point: {sweep, setting, x, key}}."""
+    owners = _policy_map(params)
     return {point_name(params, sweep, v):
             {"sweep": sweep, "setting": setting_name(params, sweep, v), "x": float(v),
-             "key": sw.key}
+             "key": sw.key, "policy": owners[setting_name(params, sweep, v)]}
             for sweep, sw in params.sweeps.items() for v in sw.values}
 
 
@@ -53,6 +57,51 @@ def settings(params: Params) -> list[str]:
             if n not in names:
                 names.append(n)
     return names
+
+
+def policy_of(params: Params, setting: str) -> str:
+    """The policy (a trained setting) whose checkpoints play `setting`."""
+    return _policy_map(params)[_known_setting(params, setting)]
+
+
+def policies(params: Params) -> list[str]:
+    """Every policy the profile trains, `default` first (the train stages' settings)."""
+    return list(dict.fromkeys(_policy_map(params).values()))
+
+
+def policy_settings(params: Params, policy: str) -> list[str]:
+    """The settings `policy` is trained over and plays, its own first."""
+    owners = _policy_map(params)
+    if policy not in owners.values():
+        raise ConfigError(f"setting: {policy!r} is not a trained setting of this profile "
+                          f"(experiments.policy_per: {params.experiments.policy_per}); "
+                          f"allowed: {', '.join(policies(params))}")
+    return [s for s, p in owners.items() if p == policy]
+
+
+def training_scenarios(params: Params, policy: str) -> list[Scenario]:
+    """The scenarios `policy` is trained over, in the order its updates take them."""
+    return [setting_params(params, s).scenario for s in policy_settings(params, policy)]
+
+
+def _known_setting(params: Params, setting: str) -> str:
+    if setting not in settings(params):
+        raise ConfigError(f"setting: unknown {setting!r}; allowed: {', '.join(settings(params))}")
+    return setting
+
+
+def _policy_map(params: Params) -> dict[str, str]:
+    """{setting: its policy}: itself, or (policy_per: uav_count) the first setting, in
+    settings() order, with the same number of UAVs."""
+    names = settings(params)
+    if params.experiments.policy_per == "setting":
+        return {s: s for s in names}
+    first: dict[int, str] = {}
+    out = {}
+    for s in names:
+        n = setting_params(params, s).scenario.n_uavs
+        out[s] = first.setdefault(n, s)
+    return out
 
 
 def setting_params(params: Params, setting: str) -> Params:
@@ -79,10 +128,10 @@ def profile_content(profile: str, params_path: str | Path = "params.yaml") -> di
     """What profile.yaml holds for `profile`: its name and the lists dvc.yaml's matrix and
     foreach stages expand (lain.resolve checks the file against it)."""
     params = load_params(params_path, profile=profile)
-    return {"profile": profile, "settings": settings(params),
+    return {"profile": profile, "settings": settings(params), "policies": policies(params),
             "seeds": list(params.experiments.seeds),
             "fig4_variants": list(params.experiments.fig4_variants),
-            "points": {k: {"sweep": p["sweep"], "setting": p["setting"]}
+            "points": {k: {"sweep": p["sweep"], "setting": p["setting"], "policy": p["policy"]}
                        for k, p in points(params).items()}}
 
 
@@ -188,7 +237,8 @@ def evaluate_point(params: Params, sweep: str, setting: str, models_dir: str | P
         kind = get(name).kind
         if kind == "learned":
             for seed in params.experiments.seeds:
-                ckpt = Path(models_dir) / name / setting / str(seed) / "checkpoint.pt"
+                ckpt = (Path(models_dir) / name / policy_of(params, setting) / str(seed)
+                        / "checkpoint.pt")
                 if not ckpt.exists():
                     if require_checkpoints:
                         raise FileNotFoundError(f"evaluate: no checkpoint {ckpt}")

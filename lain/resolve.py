@@ -8,9 +8,11 @@ before any later stage removes its outputs. Otherwise OUT_DIR gets the resolved 
     sections/<name>.json     one top-level section: scenario, training, baselines, evaluation,
                              experiments
     sweeps/<sweep>.json      one sweep's definition (its figure depends on it)
-    settings/<setting>.json  scenario and training of one setting (its train stages)
-    variants/<variant>.json  scenario, training and seeds of one Fig. 4 variant
-    points/<point>.json      one sweep point: sweep, setting, x (its evaluate stage)
+    settings/<setting>.json  scenario and training of one setting (its evaluate stages)
+    policies/<policy>.json   what one policy's train stages read: the validation scenario,
+                             training, and the settings and scenarios it is trained over
+    variants/<variant>.json  the same for one Fig. 4 variant (the default policy), with seeds
+    points/<point>.json      one sweep point: sweep, setting, x, policy (its evaluate stage)
 
 A file whose content does not change keeps its hash, so changing one sweep value reruns only
 the new point's train and evaluate stages, the stages that read that sweep, and the report.
@@ -32,8 +34,8 @@ from pathlib import Path
 import yaml
 
 from lain.config import ConfigError, Params, load_params
-from lain.experiments import (points, profile_content, setting_params, settings, variant_params,
-                              write_profile)
+from lain.experiments import (points, policies, policy_settings, profile_content, setting_params,
+                              settings, training_scenarios, variant_params, write_profile)
 
 SECTIONS = ("scenario", "training", "baselines", "evaluation", "experiments")
 
@@ -51,13 +53,26 @@ def resolved_files(params: Params) -> dict[str, str]:
     for setting in settings(params):
         p = setting_params(params, setting).model_dump(mode="json")
         files[f"settings/{setting}.json"] = _dump({k: p[k] for k in ("scenario", "training")})
+    for policy in policies(params):
+        files[f"policies/{policy}.json"] = _dump(
+            _policy_record(params, policy, setting_params(params, policy)))
     seeds = list(params.experiments.seeds)
     for variant in params.experiments.fig4_variants:
-        p = variant_params(params, variant).model_dump(mode="json")
         files[f"variants/{variant}.json"] = _dump(
-            {"scenario": p["scenario"], "training": p["training"], "seeds": seeds})
+            {**_policy_record(params, "default", variant_params(params, variant)),
+             "seeds": seeds})
     files.update({f"points/{name}.json": _dump(point) for name, point in points(params).items()})
     return files
+
+
+def _policy_record(params: Params, policy: str, run_params: Params) -> dict:
+    """What a train stage of `policy` reads; run_params: that run's (validation scenario and
+    training), `params` the profile's, which say what the policy is trained over."""
+    p = run_params.model_dump(mode="json")
+    return {"scenario": p["scenario"], "training": p["training"],
+            "settings": policy_settings(params, policy),
+            "training_scenarios": [sc.model_dump(mode="json")
+                                   for sc in training_scenarios(params, policy)]}
 
 
 def write_resolved(profile: str, out_dir: str | Path, params_path: str | Path = "params.yaml"
@@ -76,7 +91,8 @@ def write_resolved(profile: str, out_dir: str | Path, params_path: str | Path = 
 
 
 # What profile.yaml holds, by key: how each is named in the message.
-GRID = {"profile": "profile", "settings": "settings", "seeds": "seeds",
+GRID = {"profile": "profile", "settings": "settings", "policies": "trained settings",
+        "seeds": "seeds",
         "fig4_variants": "Fig. 4 variants", "points": "sweep points"}
 STALE_PROFILE = 3                    # the exit status when profile.yaml had to be rewritten
 
@@ -119,29 +135,24 @@ def sync_profile(profile: str, profile_file: str | Path = "profile.yaml",
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = list(sys.argv[1:] if argv is None else argv)
-    profile_file = None
-    if "--profile-file" in args:
-        i = args.index("--profile-file")
-        profile_file = args[i + 1] if i + 1 < len(args) else None
-        del args[i:i + 2]
-        if profile_file is None:
-            args = []
-    if len(args) != 2:
-        print("usage: python -m lain.resolve PROFILE OUT_DIR [--profile-file profile.yaml]",
-              file=sys.stderr)
-        return 2
+    import argparse
+    ap = argparse.ArgumentParser(prog="python -m lain.resolve")
+    ap.add_argument("profile")
+    ap.add_argument("out_dir")
+    ap.add_argument("--profile-file", default=None,
+                    help="check this profile.yaml against params.yaml first (dvc.yaml does)")
+    args = ap.parse_args(argv)
     try:
-        if profile_file is not None:
-            changes = sync_profile(args[0], profile_file)
+        if args.profile_file is not None:
+            changes = sync_profile(args.profile, args.profile_file)
             if changes:
-                print(f"{profile_file} did not match params.yaml (profile {args[0]!r}): "
-                      + "; ".join(changes) + f".\n{profile_file} has been updated; run "
-                      "`dvc repro` again (or `make repro`; after `dvc exp run`, run that "
-                      "again). The pipeline stops here: the stages dvc expanded this time are "
-                      "the old grid's.", file=sys.stderr)
+                print(f"{args.profile_file} did not match params.yaml (profile "
+                      f"{args.profile!r}): " + "; ".join(changes) + f".\n{args.profile_file} "
+                      "has been updated; run `dvc repro` again (or `make repro`; after `dvc exp "
+                      "run`, run that again). The pipeline stops here: the stages dvc expanded "
+                      "this time are the old grid's.", file=sys.stderr)
                 return STALE_PROFILE
-        write_resolved(args[0], args[1])
+        write_resolved(args.profile, args.out_dir)
     except ConfigError as exc:
         print(f"ConfigError: {exc}", file=sys.stderr)
         return 1

@@ -37,14 +37,24 @@ def _dvc(cwd: Path, *args: str) -> subprocess.CompletedProcess:
                           text=True, timeout=1800)
 
 
-def scratch_copy(work: Path) -> Path:
-    """The project's files in `work`, set up for the smoke profile, nothing built."""
+def copy_project(work: Path, src: Path = ROOT) -> Path:
+    """The project's tracked and new files (as listed in ROOT) copied from `src` into `work`."""
     for f in _project_files():
-        dst = work / f
-        dst.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copy2(ROOT / f, dst)
+        if (src / f).is_file():
+            (work / f).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(src / f, work / f)
+    return work
+
+
+def scratch_copy(work: Path, edit=None) -> Path:
+    """The project's files in `work`, set up for the smoke profile, nothing built; `edit` (text
+    -> text) rewrites params.yaml first."""
+    copy_project(work)
     shutil.rmtree(work / "figures", ignore_errors=True)
     (work / "dvc.lock").unlink(missing_ok=True)          # the committed lock is the default run's
+    if edit:
+        params = work / "params.yaml"
+        params.write_text(edit(params.read_text()))
     subprocess.run([sys.executable, "-m", "lain.experiments", "smoke"], cwd=work, check=True)
     for args in (["config", "core.no_scm", "true"], ["config", "core.analytics", "false"]):
         assert _dvc(work, *args).returncode == 0

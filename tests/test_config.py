@@ -77,3 +77,25 @@ def test_missing_file_and_bad_yaml(tmp_path):
 def test_params_are_frozen(params):
     with pytest.raises(Exception):
         params.scenario.n_uavs = 3
+
+
+def test_nested_profile_entries_read_as_dotted_keys(tmp_path):
+    # what `dvc exp run -S profiles.smoke.training.total_env_steps=1600` writes into params.yaml
+    raw = yaml.safe_load(open("params.yaml").read())
+    raw["profiles"]["smoke"]["training"] = {"total_env_steps": 1600, "hidden": 32}
+    raw["profiles"]["smoke"]["sweeps"] = {"fig5": {"values": [4, 6]}}
+    raw["profiles"]["smoke"]["experiments"] = {"fig4": {"act_relu": {
+        "panel": "activation", "overrides": {"training.activation": "selu"}}}}
+    path = tmp_path / "params.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    p = load_params(path, profile="smoke")
+    assert p.training.total_env_steps == 1600 and p.training.hidden == 32
+    assert p.training.n_envs == 4                                  # the dotted entries still apply
+    assert p.sweeps["fig5"].values == (4, 6) and p.sweeps["fig5"].key == "scenario.n_uavs"
+    # a variant's overrides (dotted keys inside) stay one value
+    assert p.experiments.fig4["act_relu"].overrides == {"training.activation": "selu"}
+    assert p.experiments.fig4["lat_16"].overrides == {"training.latent_dim": 16}
+    raw["profiles"]["smoke"]["training"] = {"no_such_key": 1}
+    path.write_text(yaml.safe_dump(raw))
+    with pytest.raises(ConfigError, match="training.no_such_key"):
+        load_params(path, profile="smoke")

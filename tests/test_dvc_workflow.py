@@ -21,30 +21,9 @@ import pytest
 import torch
 import yaml
 
-from test_pipeline import BIN, ROOT, _dvc, _project_files
+from conftest import BIN, _dvc, copy_project, scratch_copy
 
 STAGE = "train@happo-default-0"          # the smallest train stage of the smoke profile
-
-
-def _copy(work: Path, src: Path = ROOT) -> Path:
-    for f in _project_files():
-        if (src / f).is_file():
-            (work / f).parent.mkdir(parents=True, exist_ok=True)
-            shutil.copy2(src / f, work / f)
-    return work
-
-
-def _smoke_copy(work: Path, edit=None) -> Path:
-    _copy(work)
-    shutil.rmtree(work / "figures", ignore_errors=True)
-    (work / "dvc.lock").unlink(missing_ok=True)          # the committed lock is the default run's
-    if edit:
-        params = work / "params.yaml"
-        params.write_text(edit(params.read_text()))
-    subprocess.run([sys.executable, "-m", "lain.experiments", "smoke"], cwd=work, check=True)
-    for args in (["config", "core.no_scm", "true"], ["config", "core.analytics", "false"]):
-        assert _dvc(work, *args).returncode == 0
-    return work
 
 
 def _env() -> dict:
@@ -65,7 +44,7 @@ def _same_weights(a: Path, b: Path) -> None:
 
 @pytest.fixture(scope="module")
 def smoke(tmp_path_factory):
-    work = _smoke_copy(tmp_path_factory.mktemp("workflow"))
+    work = scratch_copy(tmp_path_factory.mktemp("workflow"))
     run = _dvc(work, "repro")
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
     return work
@@ -78,7 +57,7 @@ def test_pushed_models_pull_into_a_fresh_clone_and_nothing_retrains(smoke, tmp_p
     assert push.returncode == 0, push.stdout[-2000:] + push.stderr[-2000:]
     # what a fresh git clone of A has: the tracked files (dvc.lock, the figures and .dvc/config,
     # the remote included), no cache, models, results or executed notebooks
-    clone = _copy(tmp_path / "clone", src=smoke)
+    clone = copy_project(tmp_path / "clone", src=smoke)
     assert (clone / "dvc.lock").read_text() == (smoke / "dvc.lock").read_text()
     assert "shared" in (clone / ".dvc" / "config").read_text()
     for absent in (".dvc/cache", "models", "runs/resolved", "results/fig7", "runs/fig7.ipynb"):
@@ -101,13 +80,14 @@ def test_interrupted_train_stage_resumes_from_its_checkpoint(tmp_path):
     # (on SIGINT papermill shuts the kernel down, gracefully first: a run with only seconds
     # left may finish meanwhile)
     steps = 20000
-    work = _smoke_copy(tmp_path / "work", edit=lambda text: text.replace(
+    work = scratch_copy(tmp_path / "work", edit=lambda text: text.replace(
         "    training.total_env_steps: 800\n", f"    training.total_env_steps: {steps}\n", 1))
     assert STAGE in _dvc(work, "stage", "list").stdout
     from lain.config import load_params
-    from lain.experiments import setting_params
+    from lain.experiments import setting_params, training_scenarios
     from lain.marl.checkpoint import CheckpointError, read_checkpoint
-    params = setting_params(load_params(work / "params.yaml", profile="smoke"), "default")
+    smoke = load_params(work / "params.yaml", profile="smoke")
+    params, scenarios = setting_params(smoke, "default"), training_scenarios(smoke, "default")
     n_updates = steps // (params.training.n_envs * params.scenario.slots)
     assert n_updates == 50 and params.training.checkpoint_every_updates == 1
 
@@ -158,7 +138,8 @@ def test_interrupted_train_stage_resumes_from_its_checkpoint(tmp_path):
     assert final["update"] == n_updates and len(final["curve"]) == n_updates
 
     from lain.marl import train
-    ref = train("happo", params, 0, tmp_path / "uninterrupted", progress=False)
+    ref = train("happo", params, 0, tmp_path / "uninterrupted", progress=False,
+                scenarios=scenarios)                           # as the stage trains it
     assert ref.updates == n_updates
     _same_weights(ckpt, ref.checkpoint)
     assert (work / "models/happo/default/0/curve.csv").read_text() == ref.curve_csv.read_text()
@@ -188,7 +169,8 @@ def test_a_sweep_edit_stops_plain_dvc_repro_until_profile_yaml_is_updated(smoke)
 
         second = _dvc(smoke, "repro")
         assert second.returncode == 0, second.stdout[-3000:] + second.stderr[-3000:]
-        for stage in ("train@happo-fig7_14000000-0", "train@dhappo-fig7_14000000-0",
+        # one policy per UAV count: the six-UAV policy is retrained over the new bandwidth too
+        for stage in ("train@happo-default-0", "train@dhappo-default-0",
                       "evaluate@fig7-14000000", "fig@fig7"):
             assert f"Running stage '{stage}'" in second.stdout, stage
         assert (smoke / "results" / "fig7" / "fig7_14000000.csv").exists()

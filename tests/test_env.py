@@ -322,3 +322,30 @@ def test_obs_layout_names_every_feature(params):
     np.testing.assert_array_equal(step.obs[..., L["area"]].argmax(-1), env.target)
     np.testing.assert_array_equal(step.state[:, G["observations"]].reshape(step.obs.shape),
                                   step.obs)
+
+
+def test_rate_and_size_are_on_fixed_scales(params):
+    # one policy may play several bandwidths and task sizes: its observation must tell them apart
+    sc = with_overrides(params, SMALL).scenario
+    wide = with_overrides(params, {**SMALL, "scenario.channel.bandwidth_hz": 2.0e7,
+                                   "scenario.task.size_mean_mbit": 1.1}).scenario
+    views, obs = [], []
+    for s in (sc, wide):                   # nearest areas: the same flight in both scenarios
+        env = BatchedEnv(s, n_envs=2, seed=1, assigner="nearest")
+        step = env.reset()
+        while not step.active.any():
+            step = env.step(np.zeros(step.active.shape, np.int64))
+        views.append(env.slot_view())
+        obs.append(step.obs)
+    L = env.obs_layout
+    for o, v, hz in zip(obs, views, (1.0e7, 2.0e7)):
+        se = np.take_along_axis(v.se, np.broadcast_to(v.dest_node, v.avail.shape), axis=2)
+        # by hand: B log2(1 + SNR) over 200 Mbit/s; 0 for local (no link)
+        np.testing.assert_allclose(o[..., L["dest_rate"]][..., 1:], se[..., 1:] * hz / 2.0e8,
+                                   rtol=1e-5)
+        assert (o[..., L["dest_rate"]][..., 0] == 0).all()
+        np.testing.assert_allclose(o[..., L["task_size"]], v.bits / 1.0e6, rtol=1e-6)
+    # the same positions give the same spectral efficiency: twice the band reads twice the rate
+    np.testing.assert_allclose(obs[1][..., L["dest_rate"]], 2 * obs[0][..., L["dest_rate"]],
+                               rtol=1e-5)
+    assert obs[1][..., L["task_size"]].max() > 1.0 > obs[0][..., L["task_size"]].max()

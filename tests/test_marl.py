@@ -563,3 +563,43 @@ def test_shared_head_applies_one_mapping_to_every_slot():
     for k in range(4):   # by hand: W_2 act(W_h h + W_f f_k + b_1) + b_2
         z = head.act(head.h_in(h) + f[:, k] @ head.f_in.weight.t())
         torch.testing.assert_close(base[:, :, k], head.out(z))
+
+
+# --- one policy over several scenarios (experiments.policy_per: uav_count) --------------------
+def test_a_run_over_several_scenarios_takes_them_in_turn(base_params):
+    from lain.experiments import policy_of, policy_settings, training_scenarios
+    from lain.marl.train import default_env_factory
+    scs = training_scenarios(base_params, "default")
+    assert policy_settings(base_params, "default")[0] == "default" and len(scs) == 10
+    assert policy_of(base_params, "fig7_2000000") == "default"
+    assert policy_of(base_params, "fig5_2") == "fig5_2"
+    make = default_env_factory(base_params, 0, scs)
+    for update in (0, 1, 9, 10, 13):
+        assert make(update).scenario == scs[update % 10]
+
+
+def test_scenarios_of_another_size_are_refused(base_params):
+    from lain.experiments import training_scenarios
+    two = training_scenarios(base_params, "fig5_2")
+    with pytest.raises(ValueError, match="scenarios\\[0\\].*n_uavs"):
+        Runner("happo", base_params, 0, scenarios=two)
+
+
+def test_a_checkpoint_of_other_training_scenarios_is_refused(base_params, tmp_path):
+    params = tiny(base_params, **{"training.total_env_steps": 24})
+    other = with_overrides(params, {"scenario.channel.bandwidth_hz": 2.0e6}).scenario
+    mix = [params.scenario, other]
+    train("happo", params, 0, tmp_path, progress=False, make_env=fake_factory(), scenarios=mix)
+    with pytest.raises(CheckpointError, match="training_scenarios"):
+        train("happo", params, 0, tmp_path, progress=False, make_env=fake_factory())
+    res = train("happo", with_overrides(params, {"training.total_env_steps": 48}), 0, tmp_path,
+                progress=False, make_env=fake_factory(), scenarios=mix)      # the same run
+    assert res.updates == 2
+
+
+def test_unknown_trained_setting_names_the_allowed_ones(base_params):
+    from lain.config import ConfigError
+    from lain.experiments import policy_settings
+    with pytest.raises(ConfigError, match="'fig6_0.3' is not a trained setting.*allowed: "
+                                          "default, fig5_2, fig5_4, fig5_8, fig5_10"):
+        policy_settings(base_params, "fig6_0.3")

@@ -75,18 +75,25 @@ def _changed_stages(cwd: Path) -> set[str]:
     return set(json.loads(status.stdout or "{}"))
 
 
-def test_one_changed_sweep_value_reruns_only_what_depends_on_it(smoke):
+@pytest.mark.parametrize("old, new, stale", [
+    # a UAV count has its own policy: only its runs and point
+    ("    sweeps.fig5.values: [2, 6]\n", "    sweeps.fig5.values: [4, 6]\n",
+     {"train@happo-fig5_4-0", "train@dhappo-fig5_4-0", "evaluate@fig5-4", "fig@fig5"}),
+    # a task size is played by the six-UAV policy, trained over it: that policy and the Fig. 4
+    # variants (trained as it is) rerun
+    ("    sweeps.fig6.values: [1.1]\n", "    sweeps.fig6.values: [0.9]\n",
+     {"train@happo-default-0", "train@dhappo-default-0", "train_fig4@act_relu",
+      "train_fig4@lat_16", "evaluate@fig6-0.9", "fig@fig6"}),
+])
+def test_one_changed_sweep_value_reruns_only_what_depends_on_it(smoke, old, new, stale):
     params, profile = smoke / "params.yaml", smoke / "profile.yaml"
     good, good_profile = params.read_text(), profile.read_text()
     try:
-        assert "    sweeps.fig6.values: [1.1]\n" in good
-        params.write_text(good.replace("    sweeps.fig6.values: [1.1]\n",
-                                       "    sweeps.fig6.values: [0.9]\n"))
+        assert old in good
+        params.write_text(good.replace(old, new))
         subprocess.run([sys.executable, "-m", "lain.experiments", "smoke"], cwd=smoke, check=True)
         assert _dvc(smoke, "repro", "params").returncode == 0
-        assert _changed_stages(smoke) == {
-            "train@happo-fig6_0.9-0", "train@dhappo-fig6_0.9-0", "evaluate@fig6-0.9",
-            "fig@fig6", "baselines", "report"}
+        assert _changed_stages(smoke) == stale | {"baselines", "report"}
     finally:
         params.write_text(good)
         profile.write_text(good_profile)

@@ -23,18 +23,40 @@ def test_every_setting_variant_and_point_has_its_file(params):
     assert variant["seeds"] == list(params.experiments.seeds)
     point = json.loads(files["points/fig6-0.3.json"])
     assert point == {"sweep": "fig6", "setting": "fig6_0.3", "x": 0.3,
-                     "key": "scenario.task.size_mean_mbit"}
+                     "key": "scenario.task.size_mean_mbit", "policy": "default"}
     assert json.loads(files["points/fig5-default.json"])["setting"] == "default"
+    assert json.loads(files["points/fig5-2.json"])["policy"] == "fig5_2"
+    # one policy per UAV count: five trained settings; the six-UAV one over ten scenarios
+    assert params.experiments.policy_per == "uav_count"
+    assert sorted(k for k in files if k.startswith("policies/")) == [
+        f"policies/{p}.json" for p in ("default", "fig5_10", "fig5_2", "fig5_4", "fig5_8")]
+    six = json.loads(files["policies/default.json"])
+    assert six["settings"][0] == "default" and len(six["settings"]) == 10
+    assert {sc["channel"]["bandwidth_hz"] for sc in six["training_scenarios"]} == \
+        {2e6, 6e6, 1e7, 1.4e7, 1.8e7}
+    assert {sc["task"]["size_mean_mbit"] for sc in six["training_scenarios"]} == \
+        {0.3, 0.5, 0.7, 0.75, 0.9, 1.1}
+    assert six["scenario"] == json.loads(files["settings/default.json"])["scenario"]
+    assert variant["training_scenarios"] == six["training_scenarios"]
+    two = json.loads(files["policies/fig5_2.json"])
+    assert two["settings"] == ["fig5_2"] and two["training_scenarios"] == [two["scenario"]]
     assert "profiles" not in json.loads(files["params.json"])
 
 
 def test_changing_one_sweep_value_changes_only_its_files(params):
-    before = resolved_files(params)
-    values = list(params.sweeps["fig6"].values)
-    after = resolved_files(with_overrides(params, {"sweeps.fig6.values": values[:-1] + [1.3]}))
-    changed = {k for k in before.keys() | after.keys() if before.get(k) != after.get(k)}
-    assert changed == {"params.json", "sweeps/fig6.json", "settings/fig6_1.1.json",
-                       "settings/fig6_1.3.json", "points/fig6-1.1.json", "points/fig6-1.3.json"}
+    def changed_by(params):
+        before = resolved_files(params)
+        values = list(params.sweeps["fig6"].values)
+        after = resolved_files(with_overrides(params, {"sweeps.fig6.values": values[:-1] + [1.3]}))
+        return {k for k in before.keys() | after.keys() if before.get(k) != after.get(k)}
+
+    own = {"params.json", "sweeps/fig6.json", "settings/fig6_1.1.json", "settings/fig6_1.3.json",
+           "points/fig6-1.1.json", "points/fig6-1.3.json"}
+    per_setting = with_overrides(params, {"experiments.policy_per": "setting"})
+    assert changed_by(per_setting) == own | {"policies/fig6_1.1.json", "policies/fig6_1.3.json"}
+    # per UAV count the six-UAV policy trains over the task sizes, and Fig. 4 trains like it
+    variants = {f"variants/{v}.json" for v in params.experiments.fig4_variants}
+    assert changed_by(params) == own | {"policies/default.json"} | variants
 
 
 def test_a_training_change_reaches_every_run_but_no_point(params):
@@ -42,7 +64,8 @@ def test_a_training_change_reaches_every_run_but_no_point(params):
     after = resolved_files(with_overrides(params, {"training.ppo_epochs": 3}))
     changed = {k for k in before if before[k] != after[k]}
     assert {k for k in changed if k.startswith("points/")} == set()
-    assert all(k in changed for k in before if k.startswith(("settings/", "variants/")))
+    assert all(k in changed for k in before
+               if k.startswith(("settings/", "policies/", "variants/")))
 
 
 def test_broken_params_leave_the_previous_output_alone(tmp_path, capsys):
@@ -56,7 +79,8 @@ def test_broken_params_leave_the_previous_output_alone(tmp_path, capsys):
     assert {p: p.read_text() for p in out.rglob("*.json")} == before
     assert main(["no-such-profile", str(out)]) == 1
     assert "ConfigError" in capsys.readouterr().err
-    assert main([]) == 2
+    with pytest.raises(SystemExit, match="2"):                     # argparse: usage, status 2
+        main([])
 
 
 def test_a_stale_profile_yaml_is_rewritten_and_stops_before_writing(tmp_path, capsys,
@@ -88,4 +112,5 @@ def test_a_stale_profile_yaml_is_rewritten_and_stops_before_writing(tmp_path, ca
     assert main(["smoke", "out", "--profile-file", "profile.yaml"]) == 3
     err = capsys.readouterr().err
     assert "Fig. 4 variants removed: lat_16" in err and "settings removed: fig7_14000000" in err
-    assert main(["smoke", "out", "--profile-file"]) == 2
+    with pytest.raises(SystemExit, match="2"):
+        main(["smoke", "out", "--profile-file"])

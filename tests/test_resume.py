@@ -195,10 +195,12 @@ def test_the_fingerprint_covers_every_lain_module_training_imports():
     import sys
     code = ("import sys\n"
             "from lain.config import load_params\n"
-            "from lain.experiments import setting_params\n"
+            "from lain.experiments import setting_params, training_scenarios\n"
             "from lain.marl.train import Runner\n"
-            "p = setting_params(load_params('params.yaml', profile='smoke'), 'default')\n"
-            "r = Runner('dhappo', p, 0); ro, _ = r.collect(); r.learn(ro); r.validate()\n"
+            "s = load_params('params.yaml', profile='smoke')\n"
+            "p = setting_params(s, 'default')\n"
+            "r = Runner('dhappo', p, 0, scenarios=training_scenarios(s, 'default'))\n"
+            "ro, _ = r.collect(); r.learn(ro); r.validate()\n"
             "print(' '.join(sorted(m for m in sys.modules if m.startswith('lain'))))\n")
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
                          check=True, timeout=300).stdout.split()

@@ -1,6 +1,8 @@
 """Time to quality: `python -m lain.bench learn [--json] [--steps N] [--seeds 0 1 2]`.
 
-For HAPPO and D-HAPPO on the default setting, one run per seed, each on one core
+For HAPPO and D-HAPPO, the six-UAV policy `default` as the pipeline trains it (over
+lain.experiments.training_scenarios: the default setting alone with experiments.policy_per
+setting, every six-UAV setting with uav_count), one run per seed, each on one core
 (training.torch_threads = 1; `--workers` runs side by side in spawned processes), validating the
 deterministic policy after every update on the validation episodes (`evaluation.validation_seed`,
 never the test episodes). References on the same validation episodes: LB-RBO's and the
@@ -40,9 +42,11 @@ def steps_to(curve, level: float, column: str = "val_completion_ratio") -> float
 
 def _train_timed(method: str, params: Params, seed: int, out_dir: Path
                  ) -> tuple[float, float, object]:
+    from lain.experiments import training_scenarios
     from lain.marl import train
     t0, c0 = time.perf_counter(), time.process_time()
-    res = train(method, params, seed, out_dir, progress=False)
+    res = train(method, params, seed, out_dir, progress=False,
+                scenarios=training_scenarios(params, "default"))
     return time.perf_counter() - t0, time.process_time() - c0, res.curve()
 
 
@@ -103,7 +107,8 @@ def bench_learn(methods=("happo", "dhappo"), seeds=(0, 1, 2), steps: int | None 
                         **{k: _median([r[k] for r in mine]) for k in mine[0]
                            if k not in ("method", "seed")}})
     cfg = p.training
-    settings = (f"default setting, {cfg.total_env_steps} env-steps per run, n_envs {cfg.n_envs}, "
+    settings = (f"default policy (experiments.policy_per {p.experiments.policy_per}), "
+                f"{cfg.total_env_steps} env-steps per run, n_envs {cfg.n_envs}, "
                 f"minibatch {cfg.minibatch_size}, {cfg.ppo_epochs} epochs, validation on "
                 f"{ev.episodes} episodes of seed {ev.validation_seed} after every update, "
                 f"{workers} run(s) at once")

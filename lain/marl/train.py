@@ -2,10 +2,11 @@
 
 Every update collects one whole episode of each of the `n_envs` parallel episodes
 (n_envs * scenario.slots env-steps), from a fresh BatchedEnv whose seed is derived from
-(seed, update index). Episodes therefore never straddle an update, and resuming needs no
-simulator state: a checkpoint taken after update k holds everything else (weights, optimisers,
-value normaliser, RNG states, counters, the curve so far), so a resumed run repeats exactly what
-the uninterrupted run would have done.
+(seed, update index). A run trained over several scenarios (`scenarios`: one policy for several
+settings) takes them in turn, update k from scenarios[k % len(scenarios)]. Episodes therefore
+never straddle an update, and resuming needs no simulator state: a checkpoint taken after update
+k holds everything else (weights, optimisers, value normaliser, RNG states, counters, the curve
+so far), so a resumed run repeats exactly what the uninterrupted run would have done.
 """
 from __future__ import annotations
 
@@ -18,14 +19,14 @@ from collections import defaultdict
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
 import numpy as np
 import pandas as pd
 import torch
 from tqdm.auto import tqdm
 
-from lain.config import Params
+from lain.config import Params, Scenario
 from lain.marl.buffer import Rollout
 from lain.marl.checkpoint import CheckpointError, read_checkpoint, save_checkpoint
 from lain.marl.happo import HAPPO, Sizes
@@ -83,19 +84,29 @@ def env_seed(seed: int, update: int) -> int:
     return int(np.random.SeedSequence([seed, update]).generate_state(1)[0])
 
 
-def default_env_factory(params: Params, seed: int) -> EnvFactory:
+def default_env_factory(params: Params, seed: int,
+                        scenarios: Sequence[Scenario] | None = None) -> EnvFactory:
+    """Update k's episodes: scenarios[k % len(scenarios)] (default: params.scenario only)."""
     from lain.env import BatchedEnv
-    sc, n_envs = params.scenario, params.training.n_envs
-    return lambda update: BatchedEnv(sc, n_envs, env_seed(seed, update), assigner=sc.assigner,
-                                     ledger=False)
+    scs, n_envs = list(scenarios or [params.scenario]), params.training.n_envs
+
+    def make(update: int):
+        sc = scs[update % len(scs)]
+        return BatchedEnv(sc, n_envs, env_seed(seed, update), assigner=sc.assigner, ledger=False)
+    return make
 
 
-def run_identity(method: str, params: Params, seed: int) -> dict:
-    """What must match for a checkpoint to be resumed: method, seed, scenario, training."""
+def run_identity(method: str, params: Params, seed: int,
+                 scenarios: Sequence[Scenario] | None = None) -> dict:
+    """What must match for a checkpoint to be resumed: method, seed, scenario (the validation
+    episodes'), the training scenarios when they are several, training."""
     training = {k: v for k, v in params.training.model_dump(mode="json").items()
                 if k not in RESUMABLE_KEYS}
-    return {"method": method, "seed": seed, "scenario": params.scenario.model_dump(mode="json"),
-            "training": training}
+    out = {"method": method, "seed": seed, "scenario": params.scenario.model_dump(mode="json"),
+           "training": training}
+    if scenarios and list(scenarios) != [params.scenario]:
+        out["training_scenarios"] = [sc.model_dump(mode="json") for sc in scenarios]
+    return out
 
 
 def _differences(a: Any, b: Any, where: str = "") -> list[str]:
@@ -105,7 +116,26 @@ def _differences(a: Any, b: Any, where: str = "") -> list[str]:
     if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)) and len(a) == len(b):
         return [d for i, (x, y) in enumerate(zip(a, b))
                 for d in _differences(x, y, f"{where}[{i}]")]
-    return [] if a == b else [f"{where}: checkpoint {a!r}, now {b!r}"]
+    return [] if a == b else [f"{where}: checkpoint {_short(a)}, now {_short(b)}"]
+
+
+def _short(value: Any, width: int = 80) -> str:
+    """repr, cut to `width` characters: a whole scenario list would bury the message."""
+    text = repr(value)
+    return text if len(text) <= width else text[:width - 3] + "..."
+
+
+def _check_scenarios(params: Params, scenarios: Sequence[Scenario] | None) -> list[Scenario]:
+    """One policy serves every training scenario, so the sizes it is built for (and the episode
+    length) must be the validation scenario's (params.scenario)."""
+    scs = list(scenarios or [params.scenario])
+    shape = lambda sc: {"n_uavs": sc.n_uavs, "k_pull": sc.k_pull, "slots": sc.slots,  # noqa: E731
+                        "areas": len(sc.areas)}
+    for i, sc in enumerate(scs):
+        if shape(sc) != shape(params.scenario):
+            raise ValueError(f"scenarios[{i}]: one policy needs the validation scenario's sizes "
+                             f"{shape(params.scenario)}, got {shape(sc)}")
+    return scs
 
 
 class Runner:
@@ -113,12 +143,14 @@ class Runner:
     train() drives it and saves it; the benchmark times its two halves."""
 
     def __init__(self, method: str, params: Params, seed: int,
-                 make_env: EnvFactory | None = None):
+                 make_env: EnvFactory | None = None,
+                 scenarios: Sequence[Scenario] | None = None):
         if method not in METHODS:
             raise ValueError(f"method: must be one of {METHODS}, got {method!r}")
         self.method, self.params, self.seed = method, params, seed
+        self.scenarios = _check_scenarios(params, scenarios)
         self.cfg = cfg = params.training
-        self.make_env = make_env or default_env_factory(params, seed)
+        self.make_env = make_env or default_env_factory(params, seed, self.scenarios)
         self._env = self.make_env(0)
         e = self._env
         self.sizes = Sizes(method, e.n_agents, e.obs_dim, e.state_dim, e.k_pull, e.n_dest,
@@ -216,7 +248,7 @@ class Runner:
 
     # --- checkpoints ---------------------------------------------------------------------------
     def state_dict(self) -> dict:
-        return {"identity": run_identity(self.method, self.params, self.seed),
+        return {"identity": run_identity(self.method, self.params, self.seed, self.scenarios),
                 "sizes": asdict(self.sizes), "algo": self.algo.state_dict(),
                 "rng": {"numpy": self.rng.bit_generator.state, "torch": self.gen.get_state()},
                 "update": self.update_idx, "env_steps": self.env_steps, "curve": self.curve,
@@ -227,7 +259,8 @@ class Runner:
 
     def _foreign(self, ck: dict, path: str | Path) -> str | None:
         """Why checkpoint `ck` is another run's (None: it is this run's)."""
-        diffs = _differences(ck["identity"], run_identity(self.method, self.params, self.seed))
+        diffs = _differences(ck["identity"],
+                             run_identity(self.method, self.params, self.seed, self.scenarios))
         if diffs:
             return (f"{path}: belongs to another run: " + "; ".join(diffs[:8])
                     + ("; ..." if len(diffs) > 8 else ""))
@@ -302,7 +335,8 @@ def _write_curve(path: Path, rows: list[dict]) -> None:
 
 
 def train(method: str, params: Params, seed: int, out_dir: str | Path, *, progress: bool = True,
-          make_env: EnvFactory | None = None, foreign: str = "raise") -> TrainResult:
+          make_env: EnvFactory | None = None, foreign: str = "raise",
+          scenarios: Sequence[Scenario] | None = None) -> TrainResult:
     """Train `method` ('happo' | 'dhappo') for params.training.total_env_steps env-steps.
 
     Writes out_dir/curve.csv (one row per update) and out_dir/checkpoint.pt (every
@@ -318,6 +352,8 @@ def train(method: str, params: Params, seed: int, out_dir: str | Path, *, progre
       code, finished, or at or past the updates asked for) and its curve.csv are discarded, with
       a one-line note, and training starts over.
 
+    `scenarios`: train one policy over these scenarios in turn (update k on
+    scenarios[k % len]); validation stays on params.scenario. Default: params.scenario only.
     `make_env(update)` replaces the BatchedEnv factory (tests).
     """
     if foreign not in FOREIGN:
@@ -327,7 +363,7 @@ def train(method: str, params: Params, seed: int, out_dir: str | Path, *, progre
     out.mkdir(parents=True, exist_ok=True)
     ckpt, curve_csv = out / "checkpoint.pt", out / "curve.csv"
     torch.set_num_threads(cfg.torch_threads)         # process-wide: set here, at the entry point
-    runner = Runner(method, params, seed, make_env)
+    runner = Runner(method, params, seed, make_env, scenarios)
     if ckpt.exists():
         why = runner.stale(ckpt) if foreign == "restart" else None
         if why:
@@ -359,24 +395,26 @@ def train(method: str, params: Params, seed: int, out_dir: str | Path, *, progre
 
 def train_seeds(method: str, params: Params, seeds: tuple[int, ...] | list[int],
                 out_root: str | Path, *, workers: int = 1, progress: bool = True,
-                foreign: str = "raise") -> dict[int, TrainResult]:
+                foreign: str = "raise", scenarios: Sequence[Scenario] | None = None
+                ) -> dict[int, TrainResult]:
     """train() once per seed into out_root/<seed>, up to `workers` runs at once.
 
     Each run is single-threaded (training.torch_threads), so on a machine with n cores n runs
     side by side take about the time of one. Runs go to separate spawned processes and each
     depends only on its own seed, so the results equal sequential training. An interrupted
-    call resumes, run by run, from the checkpoints. `foreign`: as in train().
+    call resumes, run by run, from the checkpoints. `foreign`, `scenarios`: as in train().
     """
     out_root, seeds = Path(out_root), [int(s) for s in seeds]
     workers = max(1, min(workers, len(seeds)))
     if workers == 1:
-        return {s: train(method, params, s, out_root / str(s), progress=progress, foreign=foreign)
+        return {s: train(method, params, s, out_root / str(s), progress=progress, foreign=foreign,
+                         scenarios=scenarios)
                 for s in seeds}
     pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
     with pool, tqdm(total=len(seeds), disable=not progress, desc=f"{method} seeds",
                     unit="run") as bar:
         futures = {s: pool.submit(train, method, params, s, out_root / str(s), progress=False,
-                                  foreign=foreign)
+                                  foreign=foreign, scenarios=scenarios)
                    for s in seeds}
         results = {}
         for s, future in futures.items():
