@@ -99,3 +99,15 @@ def test_one_changed_sweep_value_reruns_only_what_depends_on_it(smoke, old, new,
         profile.write_text(good_profile)
         assert _dvc(smoke, "repro", "params").returncode == 0
     assert _changed_stages(smoke) == set()
+
+
+def test_python_bytecode_beside_the_code_leaves_the_stages_up_to_date(smoke):
+    # importing lain writes lain/__pycache__; the stages depend on lain/ (.dvcignore)
+    cache = smoke / "lain" / "__pycache__"
+    cache.mkdir(exist_ok=True)
+    junk = cache / "junk.cpython-311.pyc"
+    junk.write_bytes(b"\0" * 16)
+    try:
+        assert _changed_stages(smoke) == set()
+    finally:
+        junk.unlink()
