@@ -1,5 +1,4 @@
 """params.yaml validation: every problem is a ConfigError naming the dotted key."""
-import copy
 
 import pytest
 import yaml

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from conftest import BIN, ROOT, _dvc, _project_files, scratch_copy  # noqa: F401 (shared)
+from conftest import _dvc
 
 
 def _digests(folder: Path) -> dict[str, str]:
