@@ -118,6 +118,7 @@ stages:
       - lain/energy.py
       - lain/auction.py
       - lain/assigners.py
+      - lain/decisions.py
       - lain/experiments.py
     outs:
       - runs/train/${item.method}-${item.setting}-${item.seed}.ipynb
@@ -144,6 +145,7 @@ stages:
       - lain/energy.py
       - lain/auction.py
       - lain/assigners.py
+      - lain/decisions.py
       - lain/experiments.py
     outs:
       - runs/train/fig4-${item.variant}.ipynb
@@ -214,12 +216,14 @@ stages:
     cmd: >-
       papermill notebooks/report.ipynb runs/report.ipynb -k python3 --cwd . --log-level ERROR
       -p profile ${profile} -p results_dir results -p out figures/claims.md
+      -p losses figures/losses
     deps:
       - runs/resolved/sweeps
       - runs/resolved/sections/experiments.json
       - notebooks/report.ipynb
       - lain/claims.py
       - lain/experiments.py
+      - lain/plots.py
       - results
       - models/happo/default
       - models/dhappo/default
@@ -227,4 +231,8 @@ stages:
     outs:
       - runs/report.ipynb
       - figures/claims.md:
+          cache: false
+      - figures/losses.pdf:
+          cache: false
+      - figures/losses.png:
           cache: false

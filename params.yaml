@@ -16,13 +16,15 @@ scenario:
   assigner: vcg               # vcg | paper-greedy | nearest | gm-sp | mu-so | lb-rbo
   # Task areas (Eq. 1): centres spread so that distances to the TBSs and the ABS differ.
   # backlog = N_m tasks at t = 0 (free); arrival_rate = lambda_m Poisson arrivals per slot (free:
-  # 18 (4 x 18 x 0.225 Gcycles = 16.2 GHz offered against 22 GHz of CPUs) is the load at which the
-  # all-local policy still completes >= 40%; at 14 every sensible policy tied (README, "Calibration")
+  # 24 (4 x 24 x 0.225 Gcycles = 21.6 GHz offered against 22 GHz of CPUs) is the lowest load tried
+  # (20, 22, 24, 26, 27) at which every calibration target holds: the coordinated greedy >= 7 and
+  # the upper bound >= 10 points above the best state-blind mixture, the best baseline 60-90%;
+  # at 18 the greedy led the mixture by ~3 points only (README, "Calibration")
   areas:
-    - {x: 220.0, y: 260.0, radius: 100.0, backlog: 20, arrival_rate: 18.0}
-    - {x: 820.0, y: 200.0, radius: 100.0, backlog: 20, arrival_rate: 18.0}
-    - {x: 700.0, y: 800.0, radius: 100.0, backlog: 20, arrival_rate: 18.0}
-    - {x: 200.0, y: 760.0, radius: 100.0, backlog: 20, arrival_rate: 18.0}
+    - {x: 220.0, y: 260.0, radius: 100.0, backlog: 20, arrival_rate: 24.0}
+    - {x: 820.0, y: 200.0, radius: 100.0, backlog: 20, arrival_rate: 24.0}
+    - {x: 700.0, y: 800.0, radius: 100.0, backlog: 20, arrival_rate: 24.0}
+    - {x: 200.0, y: 760.0, radius: 100.0, backlog: 20, arrival_rate: 24.0}
   # Two ground stations (model.md §1: antenna height 25 m); positions free.
   tbs:
     - {x: 300.0, y: 300.0, height: 25.0}
@@ -34,6 +36,9 @@ scenario:
     cycles_per_bit: 300.0     # Table II
     deadline_slots_min: 1     # free: relative deadline, integer slots, uniform in [min, max]
     deadline_slots_max: 4
+    burst_ratio: 1.0          # free: bursty arrivals (the paper's "dynamic task arrivals"): each area is
+                              # busy (rate lambda r) or calm (lambda (2 - r)) in turn; 1 = plain Poisson
+    burst_switch: 0.1         # free: probability per slot that an area switches busy <-> calm (model.md §2)
   cpu:
     uav_hz: 2.0e9             # Table II: f_u
     tbs_hz: 3.0e9             # Table II: f_b
@@ -69,6 +74,11 @@ scenario:
     gamma2: 1.0               # paper silent: weight of estimated successful tasks S~
     beta: 1.0                 # Eq. 33 bid scale; any beta > 0 gives the same assignment
     capacity: null            # UAV places per area; null = n_uavs (no hard cap, marginal values decide)
+    horizon_epochs: 3         # paper silent: the estimate counts stay and arrivals up to this many epochs
+                              # from the start of the auction's own (1 = up to the next auction); areas
+                              # are up to ~50 s of flight apart, longer than an epoch: with 1 a far empty
+                              # area earned nothing, with 2 one area stayed empty in one validation
+                              # episode, with 3 (and 4) none (model.md §8; README, "Calibration")
     mu_so_w_proximity: 0.5    # MU-SO: score = w_p proximity + w_u urgency (both scaled to [0, 1]);
     mu_so_w_urgency: 0.5      #   equal weights, the paper gives none
 
@@ -82,22 +92,33 @@ baselines:                    # set once from the paper's wording (Sec. V), neve
     p_local: [0.0, 0.15, 0.3, 0.45, 0.6, 0.75, 0.9]
 
 training:                     # HAPPO / D-HAPPO (model.md §10); HARL's HAPPO defaults where the paper is silent
-  n_envs: 16                  # episodes collected in parallel (BatchedEnv, no subprocesses); one update
-                              # = one whole episode of each: n_envs * scenario.slots env-steps (HARL's
-                              # n_rollout_threads x episode_length, here 16 x 100)
-  total_env_steps: 48000      # env-steps per run (one = one slot of one episode): 30 updates; sized so
-                              # that `make repro` (5 policies x 3 seeds, 2 stages at once) fits 75 min
-                              # on 2 cores. By `python -m lain.bench learn` D-HAPPO is at its plateau
-                              # well before; HAPPO's six-UAV policy is still 0-2 points below its
-                              # 120k level (README, Budgets)
-  ppo_epochs: 5               # HARL default (ppo_epoch = critic_epoch = 5); used for actors and critic
-  minibatch_size: 128         # Table II: batch size 128 = Alg. 3's minibatch D. Actor: <= 128 of that
-                              # agent's transitions with an active task slot (inactive ones carry no
-                              # decision: HARL's active masks), ceil(n/128) nearly equal parts per epoch;
-                              # critic: <= 128 states. HARL's own default, one minibatch = the whole
-                              # rollout (2048 here), is 1.5x faster per env-step but learned nothing
-                              # measurable in 120k env-steps on the validation episodes (README,
+  decision: task              # model.md §10: task = one decision per task, in sub-steps (every UAV's
+                              # j-th task together, in the nodes' admission order), each seeing its task
+                              # and per destination what the slot's earlier admissions left there; slot
+                              # = an agent's k_pull tasks at once from the slot's observation (the
+                              # earlier design: it stayed at the state-blind mixture's level; README,
                               # "Training settings")
+  substep_gamma: 0.0          # model.md §10: discount between the decisions of one slot; gamma applies
+                              # from a slot's last decision to the next slot's first. 0: a decision's
+                              # return within its slot is its sub-step's reward (the task just decided,
+                              # Eq. 38), chosen on the validation episodes over 1 (README, "Training
+                              # settings")
+  n_envs: 4                   # episodes collected in parallel (BatchedEnv, no subprocesses); one update
+                              # = one whole episode of each: n_envs * scenario.slots env-steps (HARL's
+                              # n_rollout_threads x episode_length, here 4 x 100): ~36k decisions
+  total_env_steps: 4000       # env-steps per run (one = one slot of one episode): 10 updates, so the
+                              # six-UAV policy sees each of its ten settings once. By `python -m
+                              # lain.bench learn` both learners are at their plateau after 1-2 updates
+                              # (README, Learners)
+  ppo_epochs: 3               # chosen on the validation episodes (README, "Training settings"): with
+                              # ~6k decisions per agent per update, HARL's 5 epochs did no better at
+                              # ~1.2x the run's cost; used for actors and critic
+  minibatch_size: 1024        # decisions (task: one task each; slot: an agent's slot) per actor
+                              # minibatch, states per critic minibatch, of that agent's samples with an
+                              # active task (HARL's active masks), ceil(n/1024) nearly equal parts per
+                              # epoch. Table II's 128 is of the paper's one-task agent-steps; 1024 keeps
+                              # an update's cost in line with its ~36k decisions (README, "Training
+                              # settings")
   clip: 0.2                   # HARL default; also the value-loss clip (HARL uses one clip_param)
   gamma: 0.99                 # HARL default
   gae_lambda: 0.95            # HARL default

@@ -20,7 +20,7 @@ if TYPE_CHECKING:
     from lain.env import BatchedEnv
 
 __all__ = ["Assigner", "ASSIGNERS", "resolve_assigner", "nearest_area", "estimate",
-           "place_values", "auction_values", "make_auction_assigner", "mu_so_assigner",
+           "uav_task_rate", "place_values", "auction_values", "make_auction_assigner", "mu_so_assigner",
            "lb_rbo_assigner"]
 
 Assigner = Callable[["BatchedEnv"], np.ndarray]   # env -> target area per (env, UAV)
@@ -49,10 +49,9 @@ def estimate(fly_dist_m, speed, p_fly_w, now_s, task_bits, task_arrival_s, task_
     For each task, the cheapest execution (line 12: local vs each candidate, Eq. 17 vs Eq. 24);
     it counts as a success (line 15) if, started when both the UAV and the task are there,
     it completes by its deadline: max(now + T_fly, arrival) + wait + upload + service.
-    Returns S~ (E, U, M) weighted success counts, E~ (E, U, M) = E_fly + the sum of the chosen
-    executions' energy over all the area's tasks (lines 17-18: line 18 sums E_{u,i} over every
-    task of N_m, not only those that meet their deadline), and the mean execution time of one
-    successful task (E, U, M), used for the capacity of a UAV.
+    Returns S~ (E, U, M) weighted success counts and E~ (E, U, M) = E_fly + the sum of the
+    chosen executions' energy over all the area's tasks (lines 17-18: line 18 sums E_{u,i} over
+    every task of N_m, not only those that meet their deadline).
     """
     t_fly = fly_dist_m / speed                                            # line 2
     e_fly = p_fly_w * t_fly                                               # line 3
@@ -76,20 +75,30 @@ def estimate(fly_dist_m, speed, p_fly_w, now_s, task_bits, task_arrival_s, task_
     w = np.where(ok, task_weight[:, None], 0.0)
     s_est = w.sum(axis=-1)                                                # line 15-17
     e_est = e_fly + (task_weight * e_task).sum(axis=-1)[:, None]          # line 18
-    service = np.where(go_local, x_local, x_off)[:, None]                 # (E, 1, M, n)
-    mean_x = (w * service).sum(axis=-1) / np.maximum(s_est, 1e-12)
-    return s_est, e_est, mean_x
+    return s_est, e_est
 
 
-def place_values(s_est, e_est, mean_x, e_fly, stay_s, n_places, gamma1, gamma2, beta):
+def uav_task_rate(scenario: Scenario) -> float:
+    """Tasks per second one UAV serving an area can complete (model.md §8): what it can
+    dispatch (k_pull per slot) or what it can get computed, its own CPU plus an equal share of
+    the stations' CPUs, in tasks of the mean size, whichever is less."""
+    sc = scenario
+    stations_hz = sc.n_tbs * sc.cpu.tbs_hz + sc.cpu.abs_hz
+    cycles = sc.task.size_mean_mbit * 1e6 * sc.task.cycles_per_bit
+    return min(sc.k_pull / sc.slot_s, (sc.cpu.uav_hz + stations_hz / sc.n_uavs) / cycles)
+
+
+def place_values(s_est, e_est, rate, e_fly, stay_s, n_places, gamma1, gamma2, beta):
     """Bids b = beta (gamma2 S~ - gamma1 E~) for every place k of every area (model.md §8).
 
     The (k+1)-th UAV in an area adds the tasks the first k could not complete: each UAV
-    completes at most `cap = stay_s / mean_x` tasks while it serves the area this epoch, so
-    place k is credited with clip(S~ - k cap, 0, cap) tasks and their share of the energy.
+    completes at most `cap = stay_s * rate` tasks while it serves the area within the horizon
+    (`rate`: tasks per second, `uav_task_rate`), so place k is credited with
+    clip(S~ - k cap, 0, cap) tasks and their share of the energy. So the first UAV of an area
+    is worth nearly all its tasks and an area left empty loses them all.
     Returns (E, U, M, n_places), non-increasing in k.
     """
-    cap = np.where(mean_x > 0, stay_s / np.maximum(mean_x, 1e-12), 0.0)[..., None]
+    cap = (np.asarray(stay_s) * rate)[..., None]
     k = np.arange(n_places)
     s_k = np.clip(s_est[..., None] - k * cap, 0.0, cap)
     share = np.where(s_est[..., None] > 0, s_k / np.maximum(s_est[..., None], 1e-12), 0.0)
@@ -109,12 +118,15 @@ def auction_values(env) -> np.ndarray:
     # Distance to the nearest point of each area's disc.
     d_centre = np.linalg.norm(env.pos[:, :, None] - w.area_xy[None, None], axis=-1)
     fly = np.maximum(d_centre - w.area_r, 0.0)
-    epoch_end = min(sc.slots, (env.t // sc.epoch_slots + 1) * sc.epoch_slots) * tau
-    stay = np.maximum(epoch_end - (now + fly / speed), 0.0)
-    # The area's tasks: what waits in its queue now, plus the arrivals expected before the next
-    # auction (one row per slot, lambda_m tasks of the mean size and mean relative deadline).
+    # The horizon: `horizon_epochs` epochs from this auction's (a UAV usually keeps its area at
+    # the next auction, and a far area's flight can outlast one epoch), cut at the episode end.
+    horizon_end = min(sc.slots, (env.t // sc.epoch_slots + asg.horizon_epochs)
+                      * sc.epoch_slots) * tau
+    stay = np.maximum(horizon_end - (now + fly / speed), 0.0)
+    # The area's tasks: what waits in its queue now, plus the arrivals expected within the
+    # horizon (one row per slot, lambda_m tasks of the mean size and mean relative deadline).
     q_bits, q_arr, q_dl, q_w = env.queued_tasks()
-    n_future = max(0, int(round(epoch_end / tau)) - env.t - 1)
+    n_future = max(0, int(round(horizon_end / tau)) - env.t - 1)
     t_ = sc.task
     mean_bits = t_.size_mean_mbit * 1e6
     mean_rel = 0.5 * (t_.deadline_slots_min + t_.deadline_slots_max) * tau
@@ -130,13 +142,13 @@ def auction_values(env) -> np.ndarray:
     hor = np.linalg.norm(w.area_xy[:, None] - st[None, :, :2], axis=-1)      # (M, B + 1)
     gain = station_gain(hor, st[:, 2] - sc.uav_altitude_m, ch, B)            # from the centres
     rate = ch.bandwidth_hz * spectral_efficiency(ch.tx_power_w, gain, w.noise_w)
-    s_est, e_est, mean_x = estimate(
+    s_est, e_est = estimate(
         fly, speed, p_fly, now, bits, arr, dl, wt, np.broadcast_to(rate, (E, M, B + 1)),
         w.node_hz[U:], w.node_kappa[U:], env.work[:, U:], w.node_hz[0], w.node_kappa[0],
         env.work[:, :U], ch.tx_power_w, t_.cycles_per_bit)
     places = asg.capacity or U
-    return place_values(s_est, e_est, mean_x, p_fly * fly / speed, stay, places, asg.gamma1,
-                        asg.gamma2, asg.beta)
+    return place_values(s_est, e_est, uav_task_rate(sc), p_fly * fly / speed, stay, places,
+                        asg.gamma1, asg.gamma2, asg.beta)
 
 
 def make_auction_assigner(name: str, scenario):

@@ -137,8 +137,8 @@ def coord_greedy(env: BatchedEnv, step: Step) -> np.ndarray:
     """Centralised greedy REFERENCE: it sees every UAV's tasks and choices in the slot, which no
     decentralised agent does. Deterministic (no randomness).
 
-    Order: the slot's tasks are decided one at a time in (UAV index, task slot) order, the env's
-    FIFO order at every node (lain/env.py `_admit`), so each decision joins the end of its
+    Order: the slot's tasks are decided one at a time in (task slot, UAV index) order, the
+    env's FIFO order at every node (lain/env.py `_admit`), so each decision joins the end of its
     node's queue. For each task, the allowed destination that meets the deadline with the
     earliest finish wins (ties within 1 ns: least energy); a task no destination can finish in
     time runs "local", where it is dropped as late without using bandwidth. Counted per
@@ -161,15 +161,17 @@ def coord_greedy(env: BatchedEnv, step: Step) -> np.ndarray:
     out = np.zeros((E, U, K), np.int64)
     ei = np.arange(E)
     eps = 1e-9
-    for u in range(U):
-        nodes = v.dest_node[u]                                   # (D,) node of each action
-        remote = nodes != u
-        hz, kap = v.node_hz[nodes], v.node_kappa[nodes]
-        se, avail = v.se[:, u, nodes], v.avail[:, u]             # (E, D)
-        for j in range(K):
+    for j in range(K):
+        if not v.active[:, :, j].any():
+            break                                                # active slots are a prefix
+        for u in range(U):
             act = v.active[:, u, j]
             if not act.any():
-                break                                            # active slots are a prefix
+                continue
+            nodes = v.dest_node[u]                               # (D,) node of each action
+            remote = nodes != u
+            hz, kap = v.node_hz[nodes], v.node_kappa[nodes]
+            se, avail = v.se[:, u, nodes], v.avail[:, u]         # (E, D)
             bits, dl = v.bits[:, u, j, None], v.deadline_s[:, u, j, None]
             up = np.where(remote, bits / (band * se), 0.0)       # full-band upload time
             svc = bits * cpb / hz

@@ -100,10 +100,10 @@ def bench_auction(repeats: int = 15) -> dict:
         rate = rng.uniform(5e7, 2e8, (1, M, A))
 
         def round_():
-            s, e, x = estimate(fly, 15.0, 60.0, 0.0, bits, arr, dl, wt, rate,
+            s, e = estimate(fly, 15.0, 60.0, 0.0, bits, arr, dl, wt, rate,
                                np.array([3e9, 3e9, 4e9]), np.full(A, 1e-28), np.zeros((1, A)),
                                2e9, 1e-28, np.zeros((1, U)), 0.5, 300.0)
-            v = place_values(s, e, x, 60.0 * fly / 15.0, np.full((1, U, M), 25.0), 3,
+            v = place_values(s, e, 10.0, 60.0 * fly / 15.0, np.full((1, U, M), 25.0), 3,
                              1e-3, 1.0, 1.0)
             return vcg(v[0], 3)
         round_()

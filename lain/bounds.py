@@ -284,7 +284,7 @@ def completion_lp(release_s, deadline_s, cycles, node_hz, size_bits=None, *, upl
 
 
 # --- adapting an env's finished episodes -------------------------------------------------------
-_DISPATCHED = ("succeeded", "late")
+_DISPATCHED = ("succeeded", "late", "rejected")
 
 
 def station_se_max(scenario, world) -> np.ndarray:

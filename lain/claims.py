@@ -227,5 +227,37 @@ def flattening(curves: dict[str, list[pd.DataFrame]],
     return pd.DataFrame(rows)
 
 
+YARDSTICKS = ("lb-rbo", "random-mix", "coord-greedy")
+
+
+def learners_table(results: dict[str, pd.DataFrame], metric: str = "completion_ratio"
+                   ) -> pd.DataFrame:
+    """At every point of Figs. 5-7: each learner and the yardsticks (mean; a learner's ± is the
+    95% interval over training seeds), and paired differences on the same test episodes
+    (over training seeds): D-HAPPO - HAPPO, and each learner minus the better of LB-RBO and
+    the random mixture at that point. Completion in points."""
+    rows = []
+    for sweep, df in results.items():
+        if df is None or not (df.method.isin(["dhappo", "happo"])).any():
+            continue
+        for x in sorted(df.x.unique()):
+            row = {"sweep": sweep, "x": x}
+            for m in ("dhappo", "happo") + YARDSTICKS:
+                mu, hw = _at(df, m, x, metric)
+                row[m] = (f"{100 * mu:.1f} ± {100 * hw:.1f}" if m in ("dhappo", "happo")
+                          else f"{100 * mu:.1f}") if np.isfinite(mu) else "n/a"
+            better = max(("lb-rbo", "random-mix"), key=lambda m: _at(df, m, x, metric)[0])
+            at = np.isclose(df.x, x)
+            for name, (a, b) in (("dhappo - happo", ("dhappo", "happo")),
+                                 ("dhappo - better", ("dhappo", better)),
+                                 ("happo - better", ("happo", better))):
+                mu, hw = paired_difference(df[(df.method == a) & at], df[(df.method == b) & at],
+                                           metric)
+                row[name] = f"{100 * mu:+.1f} ± {100 * hw:.1f}" if np.isfinite(mu) else "n/a"
+            row["better"] = better
+            rows.append(row)
+    return pd.DataFrame(rows)
+
+
 def claims_table(claims: list[Claim]) -> pd.DataFrame:
     return pd.DataFrame([c.__dict__ for c in claims])

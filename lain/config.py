@@ -58,6 +58,10 @@ class Task(Strict):
     cycles_per_bit: float = Field(gt=0)
     deadline_slots_min: int = Field(ge=1)
     deadline_slots_max: int = Field(ge=1)
+    # Bursty arrivals (model.md §2): each area is busy (rate lambda r) or calm (lambda (2 - r))
+    # and switches with this probability every slot; r = 1 is plain Poisson at lambda.
+    burst_ratio: float = Field(ge=1, le=2)
+    burst_switch: float = Field(gt=0, le=1)
 
     @model_validator(mode="after")
     def _deadline_order(self) -> "Task":
@@ -112,6 +116,7 @@ class Assignment(Strict):
     gamma2: float = Field(ge=0)     # weight of estimated successful tasks
     beta: float = Field(gt=0)       # bid scale (Eq. 33)
     capacity: int | None = Field(default=None, ge=1)   # UAV places per area; None = n_uavs
+    horizon_epochs: int = Field(ge=1)   # epochs the estimate looks ahead (model.md §8)
     mu_so_w_proximity: float = Field(ge=0)
     mu_so_w_urgency: float = Field(ge=0)
 
@@ -221,6 +226,11 @@ class Training(Strict):
     # The actor's output layer: per_slot = one Linear to n_dest x k_pull logits (each task slot
     # its own weights); shared = one small head applied to every slot with its task's features.
     actor_head: Literal["per_slot", "shared"] = "per_slot"
+    # What one decision is (model.md §10): slot = an agent's k_pull tasks at once, one head per
+    # task slot; task = one task, in sub-steps (every UAV's j-th task together, in the order the
+    # nodes admit them), seeing per destination what the slot's earlier admissions left there.
+    decision: Literal["slot", "task"] = "slot"
+    substep_gamma: float = Field(default=1.0, ge=0, le=1)   # discount between one slot's decisions
     checkpoint_every_updates: int = Field(ge=1)
     eval_every_updates: int = Field(default=0, ge=0)   # validation curve every N updates; 0: none
     torch_threads: int = Field(ge=1)

@@ -2,8 +2,10 @@
 
 One step is one slot of every episode. Order of events in a slot t (time t0 = t * tau):
   1. the tasks each UAV pulled at t0 are dispatched to the destinations in `actions`; each
-     task's completion time is known at once (Eq. 14, 19); it succeeds iff t_cp <= deadline,
-     otherwise it is dropped at dispatch as `late` and uses no node, bandwidth or energy (model.md §3);
+     task's completion time is known at once (Eq. 14, 19); it succeeds iff it is admitted
+     (model.md §3), otherwise it is dropped at dispatch, `late` (its own t_cp > deadline) or
+     `rejected` (it would meet its deadline, but its share of the band would make an upload
+     admitted before it at that node late), and uses no node, bandwidth or energy;
   2. nodes work for tau seconds, UAVs fly toward their assigned area (flight energy, Eq. 4-6);
   3. at an epoch boundary the assigner reassigns UAVs to areas (large timescale);
   4. tasks arrived by the next slot are queued; every UAV inside its assigned area (Eq. 8) pulls
@@ -23,11 +25,14 @@ from lain.channel import ground_gain, spectral_efficiency, station_gain
 from lain.config import Scenario
 from lain.world import TaskDraw, World, draw_tasks
 
-__all__ = ["BatchedEnv", "Step", "SlotView", "STATUS", "Assigner", "nearest_area", "run", "obs_layout"]
+__all__ = ["BatchedEnv", "Step", "SlotView", "STATUS", "OUTCOMES", "Assigner", "nearest_area", "run", "obs_layout"]
 
-# Task states; WAITING becomes EXPIRED or PENDING when the episode ends.
-WAITING, SUCCEEDED, LATE, EXPIRED, PENDING = range(5)
-STATUS = ("waiting", "succeeded", "late", "expired", "pending")
+# Task states; WAITING becomes EXPIRED or PENDING when the episode ends. An expired task is
+# also `unserved` (ledger column) when no UAV was inside its area while it could be pulled.
+WAITING, SUCCEEDED, LATE, REJECTED, EXPIRED, PENDING = range(6)
+STATUS = ("waiting", "succeeded", "late", "rejected", "expired", "pending")
+# Where tasks end, as shares of an episode's tasks (metrics columns, summing to 1).
+OUTCOMES = ("succeeded", "late", "rejected", "expired_unserved", "expired_waiting", "pending")
 # The observation's fixed scales (obs_layout): a link rate of 200 Mbit/s (10 MHz at
 # log2(1 + SNR) = 20, the range of the default scenario) and a task of 1 Mbit read as 1.
 RATE_REF = 2.0e8
@@ -42,6 +47,8 @@ class Step:
     active: np.ndarray       # (E, U, k_pull) bool: the slot holds a task
     reward: np.ndarray       # (E, U) float32, reward of the step that produced this Step
     done: np.ndarray         # (E,) bool: that step ended the episode (obs is the next one's)
+    task_reward: np.ndarray | None = None   # (E, U, k_pull) float32: that step's reward per
+                             # pulled task, -alpha E + gamma S (Eq. 38); sums to `reward`
 
 
 @dataclass
@@ -137,6 +144,7 @@ class BatchedEnv:
                 raise ValueError(f"episode: must be >= 0, got {episode}")
             self.episode = int(episode) - 1
         self._start_episode()
+        self._task_reward = np.zeros((self.n_envs, self.n_agents, self.k_pull), np.float32)
         return self._observe(np.zeros((self.n_envs, self.n_agents), np.float32),
                              np.zeros(self.n_envs, bool))
 
@@ -151,7 +159,7 @@ class BatchedEnv:
             self.dispatcher = np.full((E, M, C), -1, np.int16)
             self.t_cp = np.full((E, M, C), np.nan)
             self.dispatch_s = np.full((E, M, C), np.nan)
-            self.inside_log = np.zeros((E, sc.slots, M), np.int16)   # UAVs inside each area
+        self.inside_log = np.zeros((E, sc.slots, M), np.int16)   # UAVs inside each area
         self.head = np.zeros((E, M), np.int64)
         self.pos = self.tasks.start_xy.copy()
         self.work = np.zeros((E, self.n_nodes))        # remaining work W(t), seconds
@@ -161,7 +169,7 @@ class BatchedEnv:
         self._e = np.arange(E)
         self.acc = {k: np.zeros(E) for k in ("energy_fly_j", "energy_proc_j", "n_succeeded",
                                              "bits_succeeded", "latency_sum_s", "episode_reward",
-                                             "n_late")}
+                                             "n_late", "n_rejected")}
         self._earlier = np.tril(np.ones((U, U), bool), k=-1)      # u' < u
         self._eye_m = np.eye(M, dtype=np.float32)
         # Queue ids e * N + node sort with numpy's radix sort when they fit 16 bits.
@@ -180,12 +188,15 @@ class BatchedEnv:
         n_pending = (queued & (tk.deadline_s > end)).sum(axis=(1, 2))
         a = self.acc
         n_tasks = tk.n_tasks.sum(axis=1)
-        n_expired = n_tasks - a["n_succeeded"] - a["n_late"] - n_pending
+        n_expired = n_tasks - a["n_succeeded"] - a["n_late"] - a["n_rejected"] - n_pending
+        real = i < tk.n_tasks[..., None]
+        unserved = real & self._unserved_window() & (tk.deadline_s <= end)
+        n_unserved = unserved.sum(axis=(1, 2))
         if self.keep_ledger:
-            real = i < tk.n_tasks[..., None]
             waiting = real & (self.status == WAITING)
             self.status[waiting & (tk.deadline_s <= end)] = EXPIRED
             self.status[waiting & (tk.deadline_s > end)] = PENDING
+            self.unserved = unserved
         energy = a["energy_fly_j"] + a["energy_proc_j"]
         n_succ = a["n_succeeded"]
         with np.errstate(invalid="ignore", divide="ignore"):
@@ -193,7 +204,9 @@ class BatchedEnv:
                 "env": self._e, "episode": np.full(self.n_envs, self.episode), "seed": self.seed,
                 "n_tasks": n_tasks, "n_succeeded": n_succ.astype(np.int64),
                 "n_late": a["n_late"].astype(np.int64),
-                "n_expired": n_expired.astype(np.int64), "n_pending": n_pending,
+                "n_rejected": a["n_rejected"].astype(np.int64),
+                "n_expired": n_expired.astype(np.int64), "n_unserved": n_unserved,
+                "n_pending": n_pending,
                 "bits_succeeded": a["bits_succeeded"], "energy_fly_j": a["energy_fly_j"],
                 "energy_proc_j": a["energy_proc_j"], "energy_j": energy,
                 "energy_efficiency_bit_per_j": a["bits_succeeded"] / energy,
@@ -202,6 +215,10 @@ class BatchedEnv:
                                           np.nan),
                 "episode_reward": a["episode_reward"],
             }
+            counts = (n_succ, a["n_late"], a["n_rejected"], n_unserved, n_expired - n_unserved,
+                      n_pending)
+            row.update({f"share_{k}": c / np.maximum(n_tasks, 1)
+                        for k, c in zip(OUTCOMES, counts)})
         self._metrics.append(pd.DataFrame(row))
         if self.keep_ledger:
             self._ledgers.append(self._ledger_frame())
@@ -210,6 +227,20 @@ class BatchedEnv:
             self._insides.append(pd.DataFrame({
                 "env": e.ravel(), "episode": self.episode, "slot": t.ravel(), "area": m.ravel(),
                 "n_inside": self.inside_log.ravel()}))
+
+    def _unserved_window(self) -> np.ndarray:
+        """(E, M, C) bool: no UAV was inside the task's area at any slot at which it could be
+        pulled (from its arrival slot to the last slot that starts before its deadline)."""
+        sc, tk = self.scenario, self.tasks
+        E, M = self.n_envs, self.n_areas
+        cs = np.zeros((E, sc.slots + 1, M), np.int64)
+        np.cumsum(self.inside_log, axis=1, out=cs[:, 1:])
+        first = np.minimum(tk.arrival_slot, sc.slots)
+        due = np.ceil(np.nan_to_num(tk.deadline_s, neginf=0.0) / sc.slot_s - 1e-9)
+        last = np.clip(due.astype(np.int64), first, sc.slots)    # exclusive end (padding: empty)
+        e = self._e[:, None, None]
+        m = np.arange(M)[None, :, None]
+        return cs[e, last, m] - cs[e, first, m] == 0
 
     # --- the slot -------------------------------------------------------------------------
     def step(self, actions) -> Step:
@@ -268,7 +299,10 @@ class BatchedEnv:
         # Upload time with the node's whole band; with n admitted uploads each takes n times it.
         full_up = np.where(node != u, bits / (sc.channel.bandwidth_hz * se), 0.0)
         t0 = self.t * sc.slot_s
-        order = np.argsort(key.astype(self._key_dtype), kind="stable")
+        # A node's queue takes the slot's tasks in (task slot, UAV index) order: every UAV's
+        # first task, then every UAV's second, ... (model.md §3). Two stable radix sorts.
+        by_turn = np.argsort(self._act_turn, kind="stable")
+        order = by_turn[np.argsort(key[by_turn].astype(self._key_dtype), kind="stable")]
         # Eq. 20: a node's queue is compute only; an admitted task adds its d c / f to W.
         t_cp, ok, n_up, work = self._admit(key, full_up, serve, self._act_deadline, t0, order)
         upload = full_up * n_up[key]
@@ -279,9 +313,13 @@ class BatchedEnv:
         e_agent = np.bincount(eu, weights=energy, minlength=E * U).reshape(E, U)
         s_agent = np.bincount(eu, weights=ok, minlength=E * U).reshape(E, U)
         reward = (-sc.reward.alpha * e_agent + sc.reward.gamma * s_agent).astype(np.float32)
+        per_task = np.zeros(E * U * self.k_pull, np.float32)
+        per_task[self._act_idx] = -sc.reward.alpha * energy + sc.reward.gamma * ok
+        self._task_reward = per_task.reshape(E, U, self.k_pull)
+        late = ~ok & (t_cp > self._act_deadline)
         if self.keep_ledger:
             ti = self._act_task
-            self.status.reshape(-1)[ti] = np.where(ok, SUCCEEDED, LATE)
+            self.status.reshape(-1)[ti] = np.where(ok, SUCCEEDED, np.where(late, LATE, REJECTED))
             self.dest.reshape(-1)[ti] = node
             self.dispatcher.reshape(-1)[ti] = u
             self.t_cp.reshape(-1)[ti] = t_cp
@@ -290,7 +328,9 @@ class BatchedEnv:
         a["energy_proc_j"] += e_agent.sum(axis=1)
         n_ok = s_agent.sum(axis=1)
         a["n_succeeded"] += n_ok
-        a["n_late"] += np.bincount(e, minlength=E) - n_ok
+        n_late = np.bincount(e, weights=late, minlength=E)
+        a["n_late"] += n_late
+        a["n_rejected"] += np.bincount(e, minlength=E) - n_ok - n_late
         a["bits_succeeded"] += np.bincount(e, weights=np.where(ok, bits, 0.0), minlength=E)
         a["latency_sum_s"] += np.bincount(e, weights=np.where(ok, t_cp - self._act_arrival, 0.0),
                                           minlength=E)
@@ -300,8 +340,8 @@ class BatchedEnv:
     def _admit(self, key, full_up, serve, deadline, t0, order):
         """FIFO admission per node with bandwidth shares that agree with it (model.md §3, Eq. 19-20).
 
-        Tasks sent to one node in one slot queue in (UAV index, task slot) order (`order` sorts
-        them by queue, stably) and are decided one at a time. With n uploads admitted at the
+        Tasks sent to one node in one slot queue in (task slot, UAV index) order (`order` sorts
+        them by queue, then by that turn) and are decided one at a time. With n uploads admitted at the
         node, each has the share B / n, so task j's completion is
             t_cp_j = t0 + n u_j + W_j + s_j        (Eq. 19; u_j = d_j / (B se_j), 0 if local)
         with W_j the node's compute queue when its turn comes (Eq. 20: W at the slot start plus
@@ -482,9 +522,7 @@ class BatchedEnv:
             self.head = np.where(taken > 0, start + last + 1,
                                  self.head.reshape(-1)).reshape(E, M)
         self._queue_len = (n_valid - taken).reshape(E, M).astype(float)   # valid tasks left
-        if self.keep_ledger:
-            np.add.at(self.inside_log[:, self.t], (np.broadcast_to(self._e[:, None], area.shape)
-                                                   [inside], area[inside]), 1)
+        self.inside_log[:, self.t] = (demand // K).reshape(E, M)
         active = np.arange(K) < n_take[..., None]                          # (E, U, K)
         act_idx = np.flatnonzero(active)
         eu = act_idx // K
@@ -496,6 +534,9 @@ class BatchedEnv:
             self._act_task = np.zeros(0, np.int64)
         self._active, self._act_idx = active, act_idx
         self._act_e, self._act_eu, self._act_u = act_idx // (U * K), eu, eu % U
+        # the turn of each pulled task in its node's queue: (task slot, UAV index)
+        self._act_turn = ((act_idx % K) * U + self._act_u).astype(
+            np.uint16 if U * K <= np.iinfo(np.uint16).max else np.int64)
         ti = self._act_task
         sc = self.scenario
         self._act_bits = tk.size_bits.reshape(-1)[ti]
@@ -564,7 +605,7 @@ class BatchedEnv:
         mask = self._active[..., None] & self._avail[:, :, None, :]
         mask[..., 0] = True                                           # local is always allowed
         self._mask = mask
-        return Step(obs, state, mask, self._active, reward, done)
+        return Step(obs, state, mask, self._active, reward, done, self._task_reward)
 
     # --- results -----------------------------------------------------------------------------
     def metrics(self) -> pd.DataFrame:
@@ -609,4 +650,5 @@ class BatchedEnv:
             "destination": names[np.where(dest >= 0, dest, len(names) - 1)],
             "dispatch_s": self.dispatch_s[e, m, i], "t_cp_s": self.t_cp[e, m, i],
             "status": np.array(STATUS)[self.status[e, m, i]],
+            "unserved": self.unserved[e, m, i],
         })

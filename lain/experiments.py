@@ -233,12 +233,12 @@ def evaluate_point(params: Params, sweep: str, setting: str, models_dir: str | P
     p = params.sweep_setting(sweep, value)
     tag = dict(sweep=sweep, x=value, setting=setting)
     frames = []
+    policy = policy_of(params, setting)
     for name in figure_methods():
         kind = get(name).kind
         if kind == "learned":
             for seed in params.experiments.seeds:
-                ckpt = (Path(models_dir) / name / policy_of(params, setting) / str(seed)
-                        / "checkpoint.pt")
+                ckpt = Path(models_dir) / name / policy / str(seed) / "checkpoint.pt"
                 if not ckpt.exists():
                     if require_checkpoints:
                         raise FileNotFoundError(f"evaluate: no checkpoint {ckpt}")

@@ -140,6 +140,41 @@ def sweep_panels(df: pd.DataFrame, x: str, xlabel: str, methods: list[str], titl
     return fig
 
 
+OUTCOME_LABELS = {"succeeded": "succeeded", "late": "late (t_cp > deadline)",
+                  "rejected": "rejected at admission", "expired_unserved": "expired, no UAV came",
+                  "expired_waiting": "expired, left waiting", "pending": "pending at the end"}
+OUTCOME_COLORS = {"succeeded": "tab:green", "late": "tab:orange", "rejected": "gold",
+                  "expired_unserved": "tab:red", "expired_waiting": "lightcoral",
+                  "pending": "lightgray"}
+
+
+def outcome_shares(df: pd.DataFrame, methods: list[str]) -> pd.DataFrame:
+    """Mean share of tasks in each outcome (the metrics' `share_*` columns, lain.env.OUTCOMES)
+    per method, in `methods` order (methods without rows, or without the columns, left out)."""
+    from lain.env import OUTCOMES
+    cols = [f"share_{k}" for k in OUTCOMES]
+    d = df[df.method.isin(methods)].dropna(subset=cols)
+    out = d.groupby("method")[cols].mean().rename(columns=lambda c: c[len("share_"):])
+    return out.reindex([m for m in methods if m in out.index])
+
+
+def losses_panel(shares: pd.DataFrame, title: str):
+    """Where tasks are lost: one stacked horizontal bar per method (rows of `outcome_shares`)."""
+    fig, ax = plt.subplots(figsize=(9, 0.45 * len(shares) + 1.6), layout="constrained")
+    left = np.zeros(len(shares))
+    y = np.arange(len(shares))
+    for k in shares.columns:
+        ax.barh(y, shares[k], left=left, color=OUTCOME_COLORS[k], label=OUTCOME_LABELS[k])
+        left += shares[k].to_numpy()
+    ax.set_yticks(y, [style(m)[2] for m in shares.index])
+    ax.invert_yaxis()
+    ax.set_xlim(0, 1)
+    ax.set_xlabel("share of the episode's tasks")
+    fig.legend(loc="outside lower center", ncol=3, fontsize=8, frameon=False)
+    ax.set_title(title)
+    return fig
+
+
 def save(fig, path_stem: str | Path) -> list[Path]:
     """Save PDF + PNG with no timestamps or tool versions, so rebuilds are byte-identical.
 

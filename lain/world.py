@@ -64,6 +64,20 @@ def episode_rng(seed: int, env_index: int, episode: int) -> np.random.Generator:
     return np.random.default_rng([seed, env_index, episode])
 
 
+def _arrival_rates(sc: Scenario, lam: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """(M, T) Poisson rate of each area at each slot. Plain Poisson (burst_ratio 1): lambda_m
+    throughout, and no draw is made. Bursty: a two-state Markov chain per area (busy lambda r,
+    calm lambda (2 - r), so the mean stays lambda), started in either state with probability
+    1/2 (its stationary law) and switching with probability burst_switch every slot."""
+    T, t = sc.slots, sc.task
+    if t.burst_ratio == 1.0:
+        return np.broadcast_to(lam[:, None], (lam.size, T))
+    flips = rng.random((lam.size, T)) < t.burst_switch
+    flips[:, 0] = rng.random(lam.size) < 0.5                 # the initial state
+    busy = np.cumsum(flips, axis=1) % 2 == 1
+    return lam[:, None] * np.where(busy, t.burst_ratio, 2.0 - t.burst_ratio)
+
+
 def draw_tasks(sc: Scenario, seed: int, env_indices: np.ndarray, episode: int) -> TaskDraw:
     T, M, U, tau = sc.slots, sc.n_areas, sc.n_uavs, sc.slot_s
     lam = np.array([a.arrival_rate for a in sc.areas])
@@ -75,7 +89,7 @@ def draw_tasks(sc: Scenario, seed: int, env_indices: np.ndarray, episode: int) -
     for e in env_indices:
         rng = episode_rng(seed, int(e), episode)
         start = rng.uniform(0.0, sc.region_m, size=(U, 2))
-        counts = rng.poisson(lam[:, None], size=(M, T))
+        counts = rng.poisson(_arrival_rates(sc, lam, rng), size=(M, T))
         counts[:, 0] += backlog                      # the backlog N_m is there at t = 0
         n = counts.sum(axis=1)
         sizes = rng.uniform(lo, hi, size=int(n.sum()))

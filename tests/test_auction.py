@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from lain.assigners import auction_values, estimate, place_values
+from lain.assigners import auction_values, estimate, place_values, uav_task_rate
 from lain.config import with_overrides
 from lain.env import BatchedEnv
 
@@ -24,32 +24,54 @@ def test_alg1_hand_case_local_cheapest():
     # Local is cheapest; both start at t = 10 s: 10.15 <= 10.5 succeeds, 10.15 > 10.1 fails.
     # E~ sums the chosen execution's energy over every task of the area (Alg. 1 line 18), the
     # one that misses its deadline included: 850 + 2 * 0.12.
-    s, e, x = _one_uav_two_tasks()
+    s, e = _one_uav_two_tasks()
     assert s[0, 0, 0] == 1.0
     assert e[0, 0, 0] == pytest.approx(850.0 + 2 * 0.12)
-    assert x[0, 0, 0] == pytest.approx(0.15)
 
 
 def test_alg1_hand_case_offload_cheapest():
     # With a free remote CPU (kappa 0) offloading costs 0.5 * 1e6 / 1e8 = 0.005 J < 0.12 J,
     # and takes 1e6 / 1e8 + 3e8 / 3e9 = 0.11 s: 10.11 <= 10.5 and 10.11 <= 10.12 both succeed.
-    s, e, x = _one_uav_two_tasks(remote_kappa=0.0, deadlines=(10.5, 10.12))
+    s, e = _one_uav_two_tasks(remote_kappa=0.0, deadlines=(10.5, 10.12))
     assert s[0, 0, 0] == 2.0
     assert e[0, 0, 0] == pytest.approx(850.0 + 2 * 0.005)
-    assert x[0, 0, 0] == pytest.approx(0.11)
 
 
 def test_place_values_marginal_tasks():
-    # cap = stay / mean_x = 15 / 0.15 = 100 tasks: the 1st UAV takes the one success, the 2nd
-    # adds none. Values = beta (g2 S - g1 E): 2 (1 - 0.001 * 850.24), 2 (0 - 0.001 * 850).
-    s, e, x = _one_uav_two_tasks()
-    v = place_values(s, e, x, np.full((1, 1, 1), 850.0), np.full((1, 1, 1), 15.0), 2,
+    # cap = stay * rate = 15 s * 10 tasks/s = 150 tasks: the 1st UAV takes the one success, the
+    # 2nd adds none. Values = beta (g2 S - g1 E): 2 (1 - 0.001 * 850.24), 2 (0 - 0.001 * 850).
+    s, e = _one_uav_two_tasks()
+    v = place_values(s, e, 10.0, np.full((1, 1, 1), 850.0), np.full((1, 1, 1), 15.0), 2,
                      gamma1=1e-3, gamma2=1.0, beta=2.0)
     np.testing.assert_allclose(v[0, 0, 0], [2 * (1 - 0.85024), 2 * (0 - 0.85)])
-    # Many successes: places split them in blocks of cap, non-increasing.
-    v = place_values(np.full((1, 1, 1), 250.0), np.full((1, 1, 1), 900.0), np.full((1, 1, 1), 0.1),
+    # Many successes: places split them in blocks of cap = 10 s * 10 tasks/s, non-increasing.
+    v = place_values(np.full((1, 1, 1), 250.0), np.full((1, 1, 1), 900.0), 10.0,
                      np.full((1, 1, 1), 850.0), np.full((1, 1, 1), 10.0), 4, 0.0, 1.0, 1.0)
     np.testing.assert_allclose(v[0, 0, 0], [100, 100, 50, 0])
+
+
+def test_uav_task_rate_by_hand(params):
+    # Default: compute binds. Own 2 GHz + (2 x 3 + 4 GHz) / 6 UAVs = 3.667 GHz over
+    # 0.75 Mbit x 300 cycles/bit = 0.225 Gcycles a task: 16.30 tasks/s < k_pull 30 per 1 s slot.
+    assert uav_task_rate(params.scenario) == pytest.approx((2e9 + 10e9 / 6) / 2.25e8)
+    # Two UAVs, k_pull 10: dispatch binds (10 per slot < (2 + 5) / 0.225 = 31.1).
+    sc = with_overrides(params, {"scenario.n_uavs": 2, "scenario.k_pull": 10}).scenario
+    assert uav_task_rate(sc) == pytest.approx(10.0)
+
+
+@pytest.mark.parametrize("n_uavs", [4, 6])
+def test_vcg_covers_every_area(params, n_uavs):
+    """With at least as many UAVs as areas, the first UAV of an empty area is worth more than a
+    second one anywhere: from slot 50 on (every UAV has arrived) no area is left empty."""
+    from lain.calibrate import empty_share
+    from lain.baselines import all_local
+    from lain.env import run
+    sc = with_overrides(params, {"scenario.n_uavs": n_uavs}).scenario
+    env = BatchedEnv(sc, n_envs=4, seed=2000, assigner="vcg", ledger=True)
+    run(env, all_local)
+    assert empty_share(env) == 0.0
+    ins = env.inside_counts()
+    assert empty_share(env, from_slot=0) == pytest.approx((ins.n_inside == 0).mean())
 
 
 def test_auction_values_shape_and_monotone(params):
@@ -84,3 +106,11 @@ def test_trajectory_straight_at_planned_speed_and_reaches_area(params, assigner)
     r = env.world.area_r[target]
     assert (np.linalg.norm(path[-1] - centre, axis=-1) <= r).all()
     assert np.allclose(path[-1], path[-2])
+
+
+def test_coverage_table_has_every_assigner_and_share(params):
+    from lain.calibrate import COVERAGE_ASSIGNERS, coverage
+    t = coverage(params, episodes=1, values=[4])
+    assert list(t.assigner) == list(COVERAGE_ASSIGNERS) and (t.uavs == 4).all()
+    assert t[["lb-rbo offloader", "mu-so offloader", "empty from slot 50"]].apply(
+        lambda c: c.between(0, 1)).all().all()

@@ -103,17 +103,22 @@ def test_random_mix_p_is_chosen_on_validation_episodes(params):
 def test_calibration_targets_judged_by_hand():
     import pandas as pd
 
-    from lain.calibrate import targets
+    from lain.calibrate import BOUND, targets
     c = {"all-local": 0.50, "all-tbs": 0.30, "all-abs": 0.20, "random": 0.70,
          "random-mix (p = 0.45)": 0.72, "gm-sp": 0.5, "mu-so": 0.6, "lb-rbo": 0.80,
-         "vcg+lb-rbo": 0.79, "coord-greedy": 0.85}
+         "vcg+lb-rbo": 0.79, "coord-greedy": 0.85, BOUND: 0.84}
     t = pd.DataFrame({"completion_ratio": c, "avg_latency_s": {k: 1.0 for k in c},
                       "energy_efficiency_bit_per_j": {k: 1.0 for k in c}})
+    t.loc["mu-so", "avg_latency_s"] = 3.5                         # one baseline too slow
     g = targets(t).set_index("target")
     assert g.value.iloc[0] == pytest.approx(0.30)             # 0.50 - 0.20
     assert g.loc["no fixed destination within 5% of the best heuristic", "value"] == \
         pytest.approx(0.95 * 0.80 - 0.50)
-    mix = "best random mixture >= 8 points below coord-greedy"
-    assert g.loc[mix, "value"] == pytest.approx(0.13) and g.loc[mix, "holds"]
+    greedy = "coord-greedy >= 7 points above the best random mixture"
+    bound = "upper bound >= 10 points above the best random mixture"
+    assert g.loc[greedy, "value"] == pytest.approx(0.13) and g.loc[greedy, "holds"]
+    assert g.loc[bound, "value"] == pytest.approx(0.12) and g.loc[bound, "holds"]
+    assert g.loc["best rule-based baseline completes >= 60%", "holds"]      # 0.80
+    assert not g.loc["every baseline's latency in 0.5-3 s", "holds"]        # MU-SO's 3.5 s
     t.loc["coord-greedy", "completion_ratio"] = 0.75             # only 3 points of head-room
-    assert not targets(t).set_index("target").loc[mix, "holds"]
+    assert not targets(t).set_index("target").loc[greedy, "holds"]

@@ -116,3 +116,26 @@ def test_fig4_differences_are_paired_by_seed():
     np.testing.assert_allclose(grid, [1600, 3200, 4800])
     np.testing.assert_allclose(mu, [2.0, 2.0, 2.0])
     np.testing.assert_allclose(hw, mean_ci(np.array([1.0, 3.0]))[1])
+
+
+def test_learners_table_pairs_on_the_same_episodes_by_hand():
+    """Two episodes, two training seeds: D-HAPPO beats HAPPO by 2 points on every episode of
+    seed 0 and by 4 on seed 1, so the paired difference is 3 ± t(1) * 1.41 / 1.41; the better
+    yardstick is the random mixture (0.70 > 0.60)."""
+    from lain.claims import learners_table
+    rows = []
+    for seed, gap in ((0, 0.02), (1, 0.04)):
+        for ep in (0, 1):
+            rows.append({"method": "happo", "train_seed": seed, "env": ep, "episode": 0,
+                         "x": 6.0, "completion_ratio": 0.80 + 0.01 * ep})
+            rows.append({"method": "dhappo", "train_seed": seed, "env": ep, "episode": 0,
+                         "x": 6.0, "completion_ratio": 0.80 + 0.01 * ep + gap})
+    for ep in (0, 1):
+        for m, c in (("lb-rbo", 0.60), ("random-mix", 0.70), ("coord-greedy", 0.90)):
+            rows.append({"method": m, "env": ep, "episode": 0, "x": 6.0,
+                         "completion_ratio": c})
+    t = learners_table({"fig5": pd.DataFrame(rows)}).iloc[0]
+    half = stats.t.ppf(0.975, 1) * np.std([2.0, 4.0], ddof=1) / np.sqrt(2)
+    assert t["dhappo - happo"] == f"+3.0 ± {half:.1f}"
+    assert t["better"] == "random-mix" and t["lb-rbo"] == "60.0" and t["coord-greedy"] == "90.0"
+    assert t["happo - better"] == f"+10.5 ± {0.0:.1f}"         # 0.805 - 0.70 on both seeds

@@ -49,7 +49,8 @@ def test_vectorised_across_envs_equals_one_env_at_a_time(params):
        bandwidth=st.sampled_from([2e6, 1e7, 1.8e7]), size=st.sampled_from([0.3, 0.75, 1.1]))
 def test_what_it_admits_the_env_admits(params, seed, n_uavs, k_pull, bandwidth, size):
     """Counting the slot's earlier choices (busy time, bandwidth shares) exactly: no task it
-    offloads turns out late; the only late tasks are the doomed ones it keeps local."""
+    offloads turns out late or rejected; the only late tasks are the doomed ones it keeps
+    local."""
     sc = small(params, **{"scenario.n_uavs": n_uavs, "scenario.k_pull": k_pull,
                           "scenario.channel.bandwidth_hz": bandwidth,
                           "scenario.task.size_mean_mbit": size})
@@ -58,6 +59,7 @@ def test_what_it_admits_the_env_admits(params, seed, n_uavs, k_pull, bandwidth, 
     led = env.ledger()
     late = led[led.status == "late"]
     assert (late.destination == late.dispatcher).all()
+    assert not (led.status == "rejected").any()
 
 
 def test_naive_herds_and_coord_greedy_does_not(params):
@@ -67,7 +69,7 @@ def test_naive_herds_and_coord_greedy_does_not(params):
         env = BatchedEnv(sc, n_envs=2, seed=1000, ledger=True)
         run(env, off)
         led = env.ledger()
-        late = led[led.status == "late"]
+        late = led[led.status.isin(["late", "rejected"])]
         out[name] = ((late.destination != late.dispatcher).sum(),
                      (led.status == "succeeded").sum())
     assert out["coord"][0] == 0 and out["naive"][0] > 0

@@ -6,7 +6,7 @@ from hypothesis import given, strategies as st
 
 from lain.channel import ground_gain, spectral_efficiency, dbm_to_w
 from lain.config import with_overrides
-from lain.env import BatchedEnv
+from lain.env import OUTCOMES, BatchedEnv
 
 SMALL = {"scenario.slots": 12, "scenario.epoch_slots": 5, "scenario.k_pull": 6}
 
@@ -119,6 +119,26 @@ def test_admitted_uploads_share_the_band_among_themselves(params):
     assert (t_cp <= ok.deadline_s.to_numpy() + 1e-12).all()
 
 
+def test_unserved_is_an_area_no_uav_visits(params):
+    """One UAV and two areas, the UAV kept on area 0, which covers the region: every task of
+    area 1 expires unserved; area 0's expired tasks waited with the UAV there."""
+    o = {**SMALL, "scenario.n_uavs": 1, "scenario.k_pull": 1,
+         "scenario.areas": [dict(x=500.0, y=500.0, radius=800.0, backlog=10, arrival_rate=2.0),
+                            dict(x=900.0, y=900.0, radius=50.0, backlog=10, arrival_rate=2.0)]}
+    sc = with_overrides(params, o).scenario
+    env = BatchedEnv(sc, n_envs=1, seed=3, assigner=lambda env: np.zeros((1, 1), np.int64),
+                     ledger=True)
+    run_episode(env, lambda step, rng: np.zeros(step.active.shape, int))
+    led, met = env.ledger(), env.metrics().iloc[0]
+    far, near = led[led.area == 1], led[led.area == 0]
+    assert (far.status.isin(["expired", "pending"])).all()
+    assert far.unserved.equals(far.status == "expired") and far.unserved.any()
+    assert not near.unserved.any() and (near.status == "expired").any()
+    assert met.n_unserved == far.unserved.sum()
+    assert met.share_expired_unserved == pytest.approx(far.unserved.sum() / len(led))
+    assert met.share_expired_waiting == pytest.approx((near.status == "expired").sum() / len(led))
+
+
 def test_n_uploads_to_the_abs_in_one_slot_by_hand(params):
     """n same-slot uploads to one node: task j completes at t0 + n u + j s (Eq. 19-20, u the
     full-band upload, s = d c / f), and the node's queue after the slot holds n s - tau."""
@@ -218,25 +238,38 @@ def test_invariants_random(params, seed, n_uavs, bandwidth, k_pull, assigner):
         assert (pos >= 0).all() and (pos <= sc.region_m).all()
     led, met = env.ledger(), env.metrics()
     # every task ends in exactly one state
-    assert set(led.status) <= {"succeeded", "late", "expired", "pending"}
+    assert set(led.status) <= {"succeeded", "late", "rejected", "expired", "pending"}
     assert len(led) == met.n_tasks.sum()
     assert not led.duplicated(["env", "episode", "task_id"]).any()
-    # a succeeded task meets its deadline; a late one misses it, or is an upload whose share
-    # would have made an upload admitted before it at that node miss its own (lain/env.py _admit)
-    disp = led[led.status.isin(["succeeded", "late"])]
+    # a succeeded task meets its deadline; a late one misses it; a rejected one would meet it
+    # but is an upload whose share would have made an upload admitted before it at that node
+    # miss its own (lain/env.py _admit)
+    disp = led[led.status.isin(["succeeded", "late", "rejected"])]
     meets = disp.t_cp_s <= disp.deadline_s
     assert meets[disp.status == "succeeded"].all()
-    late_ok = disp[(disp.status == "late") & meets]
-    assert (late_ok.destination != late_ok.dispatcher).all()
-    assert led[~led.status.isin(["succeeded", "late"])].t_cp_s.isna().all()
+    assert not meets[disp.status == "late"].any()
+    rejected = disp[disp.status == "rejected"]
+    assert meets[rejected.index].all() and (rejected.destination != rejected.dispatcher).all()
+    assert led[~led.status.isin(["succeeded", "late", "rejected"])].t_cp_s.isna().all()
+    # unserved: exactly the expired tasks whose area had no UAV inside at any slot from their
+    # arrival slot to the last slot before their deadline (recomputed from inside_counts)
+    ins = env.inside_counts().set_index(["env", "episode", "area", "slot"]).n_inside
+    for r in led.itertuples():
+        window = range(int(r.arrival_s / sc.slot_s),
+                       min(int(np.ceil(r.deadline_s / sc.slot_s - 1e-9)), sc.slots))
+        nobody = all(ins[(r.env, r.episode, r.area, s)] == 0 for s in window)
+        assert r.unserved == (nobody and r.status == "expired")
     # metrics recompute from the ledger
     for (e,), g in led.groupby(["env"]):
         row = met[met.env == e].iloc[0]
         ok = g[g.status == "succeeded"]
         assert row.n_succeeded == len(ok)
-        assert row.n_late == (g.status == "late").sum()
-        assert row.n_expired == (g.status == "expired").sum()
-        assert row.n_pending == (g.status == "pending").sum()
+        for k in ("late", "rejected", "expired", "pending"):
+            assert row[f"n_{k}"] == (g.status == k).sum()
+        assert row.n_unserved == g.unserved.sum()
+        assert row.share_expired_waiting == pytest.approx(
+            ((g.status == "expired") & ~g.unserved).mean())
+        assert sum(row[f"share_{k}"] for k in OUTCOMES) == pytest.approx(1.0)
         assert row.completion_ratio == pytest.approx(len(ok) / len(g))
         assert row.bits_succeeded == pytest.approx(ok.size_bits.sum())
         if len(ok):
@@ -349,3 +382,26 @@ def test_rate_and_size_are_on_fixed_scales(params):
     np.testing.assert_allclose(obs[1][..., L["dest_rate"]], 2 * obs[0][..., L["dest_rate"]],
                                rtol=1e-5)
     assert obs[1][..., L["task_size"]].max() > 1.0 > obs[0][..., L["task_size"]].max()
+
+
+def test_bursty_arrivals_keep_the_mean_and_plain_poisson_is_unchanged(params):
+    """burst_ratio 1 draws exactly what plain Poisson draws (no extra random number); a bursty
+    area alternates between lambda r and lambda (2 - r), switching burst_switch of the slots,
+    and its mean stays lambda."""
+    from lain.world import _arrival_rates, draw_tasks, episode_rng
+    sc = params.scenario
+    lam = np.array([a.arrival_rate for a in sc.areas])
+    plain = _arrival_rates(sc, lam, episode_rng(0, 0, 0))
+    assert (plain == lam[:, None]).all()
+    rng = episode_rng(0, 0, 0)
+    rng.uniform(0.0, sc.region_m, size=(sc.n_uavs, 2))
+    counts = rng.poisson(lam[:, None], size=(sc.n_areas, sc.slots))
+    d = draw_tasks(sc, 0, np.arange(1), 0)
+    np.testing.assert_array_equal(d.n_tasks[0], counts.sum(axis=1) + 20)   # + the backlog
+    bursty = with_overrides(params, {"scenario.slots": 20000, "scenario.task.burst_ratio": 1.5,
+                                     "scenario.task.burst_switch": 0.1}).scenario
+    rates = _arrival_rates(bursty, lam, np.random.default_rng(1))
+    assert set(np.unique(rates / lam[:, None])) == {0.5, 1.5}
+    assert rates.mean() == pytest.approx(lam.mean(), rel=0.05)
+    switched = (np.diff(rates, axis=1) != 0).mean()
+    assert switched == pytest.approx(0.1, abs=0.01)

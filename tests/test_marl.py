@@ -112,7 +112,8 @@ def tiny(base, **extra):
          "training.total_env_steps": 4 * 6 * 4, "training.hidden": 16, "training.latent_dim": 4,
          "training.diffusion_steps": 3, "training.minibatch_size": 32, "training.ppo_epochs": 2,
          "training.checkpoint_every_updates": 2, "training.device": "cpu",
-         "training.torch_threads": 1, "training.eval_every_updates": 0}   # FakeEnv: no validation
+         "training.torch_threads": 1, "training.eval_every_updates": 0,   # FakeEnv: no validation
+         "training.decision": "slot"}               # FakeEnv has no slot snapshot to decide on
     o.update(extra)
     return with_overrides(base, o)
 
@@ -492,12 +493,15 @@ def test_act_all_deterministic_uses_zero_latent():
 
 
 SLOTS = (slice(0, 4), slice(2, 6), slice(3, 7))   # where a slot's (present, size, slack) are
+DEST = slice(1, 7)                                  # 3 destinations x 2 features
 
 
 @pytest.mark.parametrize("make", [lambda: MLPActor(7, 4, 5, 16, "tanh"),
                                   lambda: DiffusionActor(7, 4, 5, 16, "selu", 3, 3),
                                   lambda: MLPActor(7, 4, 5, 16, "relu", SLOTS),
-                                  lambda: DiffusionActor(7, 4, 5, 16, "tanh", 3, 3, SLOTS)])
+                                  lambda: DiffusionActor(7, 4, 5, 16, "tanh", 3, 3, SLOTS),
+                                  lambda: MLPActor(7, 1, 3, 16, "tanh", dest=DEST),
+                                  lambda: DiffusionActor(7, 1, 3, 16, "relu", 3, 3, dest=DEST)])
 def test_stacked_actors_equal_each_actor_on_its_own(make):
     """Acting batches the agents' actors (one matmul per layer for all agents): the same
     logits as each actor on its own observation, and a snapshot, not a live view."""
@@ -557,12 +561,29 @@ def test_shared_head_applies_one_mapping_to_every_slot():
     obs = torch.randn(3, 7)
     base = actor(obs).logits                                   # (3, 5, 4)
     assert base.shape == (3, 5, 4)
-    head = actor.slot_head
+    head = actor.obs_head
     h = actor.body(obs)
     f = head.slot_features(obs)                                # (3, 4, 4)
     for k in range(4):   # by hand: W_2 act(W_h h + W_f f_k + b_1) + b_2
         z = head.act(head.h_in(h) + f[:, k] @ head.f_in.weight.t())
         torch.testing.assert_close(base[:, :, k], head.out(z))
+
+
+def test_dest_head_scores_every_destination_with_one_mapping():
+    """The per-task decision's head: destination d's logit is the same mapping of the actor's
+    features and d's own row of the observation, checked by hand; one logit per destination."""
+    torch.manual_seed(0)
+    actor = MLPActor(7, 1, 3, 16, "tanh", dest=DEST)
+    obs = torch.randn(4, 7)
+    logits = actor(obs).logits                                 # (4, 3, 1)
+    assert logits.shape == (4, 3, 1)
+    head, h = actor.obs_head, actor.body(obs)
+    rows = obs[:, DEST].view(4, 3, 2)                          # 3 destinations x 2 features
+    for d in range(3):   # by hand: w_2 . act(W_h h + W_g g_d + b_1) + b_2
+        z = head.act(head.h_in(h) + rows[:, d] @ head.f_in.weight.t())
+        torch.testing.assert_close(logits[:, d], head.out(z))
+    with pytest.raises(ValueError, match="k_pull 1"):
+        MLPActor(7, 2, 3, 16, "tanh", dest=DEST)
 
 
 # --- one policy over several scenarios (experiments.policy_per: uav_count) --------------------

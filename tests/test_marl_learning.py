@@ -75,7 +75,10 @@ def test_validation_curve_is_fixed_and_changes_no_weight(tiny_params, method, tm
     assert set(val) == {"val_episode_reward", "val_completion_ratio", "val_avg_latency_s",
                         "val_energy_efficiency_bit_per_j"} and ca[val].notna().all().all()
     assert not any(k.startswith("val_") for k in cc)
-    pd.testing.assert_frame_equal(ca.drop(columns=val), cc)       # training columns untouched
+    # the curve starts with the untrained policy's validation (update 0), then one per update
+    assert ca["update"].tolist() == list(range(len(cc) + 1)) and np.isnan(ca.episodes[0])
+    trained = ca[ca["update"] > 0].reset_index(drop=True)
+    pd.testing.assert_frame_equal(trained.drop(columns=val), cc, check_dtype=False)
     wa, wc = torch.load(a.checkpoint)["algo"], torch.load(c.checkpoint)["algo"]
     for sa, sc in zip(wa["actors"], wc["actors"]):
         for k in sa:
@@ -90,7 +93,8 @@ def test_learn_benchmark_reports_time_to_quality(tiny_params):
     from lain.marl.learn_bench import bench_learn, steps_to
     out = bench_learn(methods=("happo",), seeds=(0,), workers=1, params=tiny_params,
                       steps=3 * 8 * 20)
-    assert out["bench"] == "learn" and set(out["references"]) == {"lb-rbo", "coord-greedy"}
+    assert out["bench"] == "learn" and set(out["references"]) == {"lb-rbo", "random-mix",
+                                                                  "coord-greedy", "target"}
     row = out["rows"][0]
     for k in ("env_steps", "wall_s", "plateau_completion", "final_completion",
               "steps_to_lb-rbo", "wall_s_to_lb-rbo", "steps_to_coord-greedy",

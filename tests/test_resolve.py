@@ -61,7 +61,7 @@ def test_changing_one_sweep_value_changes_only_its_files(params):
 
 def test_a_training_change_reaches_every_run_but_no_point(params):
     before = resolved_files(params)
-    after = resolved_files(with_overrides(params, {"training.ppo_epochs": 3}))
+    after = resolved_files(with_overrides(params, {"training.ppo_epochs": 4}))
     changed = {k for k in before if before[k] != after[k]}
     assert {k for k in changed if k.startswith("points/")} == set()
     assert all(k in changed for k in before

@@ -23,7 +23,8 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor, nn
 
-__all__ = ["ActorOut", "MLPActor", "DiffusionActor", "SlotHead", "make_actor", "masked_probs",
+__all__ = ["ActorOut", "MLPActor", "DiffusionActor", "SlotHead", "DestHead", "make_actor",
+           "masked_probs",
            "slot_log_prob_and_entropy", "log_prob_and_entropy", "sample_actions", "act_all",
            "StackedActors",
            "vp_alpha_bar"]
@@ -87,23 +88,68 @@ class SlotHead(nn.Module):
         return self.out(z).transpose(1, 2).contiguous()            # (B, n_dest, k_pull)
 
 
+class DestHead(nn.Module):
+    """The logit of every destination from ONE set of weights (training.decision: task; one
+    decision, k_pull = 1):
+        logits[:, d, 0] = w_2 . act(W_h h + W_g g_d + b_1) + b_2,
+    h the actor's features (B, hidden), g_d destination d's features read from the observation
+    (lain.decisions.DEST_FEATURES: its upload, wait, compute, slack, admissibility, energy and
+    kind). Every destination's row trains the same weights: what makes a destination good is
+    learned once, not once per destination index."""
+
+    WIDTH = 32   # the per-destination layer: applied n_dest times per decision, kept narrow
+
+    def __init__(self, hidden: int, n_dest: int, dest: slice, activation: str):
+        super().__init__()
+        gain = nn.init.calculate_gain(activation)
+        self.n_dest, self.dest = n_dest, dest
+        self.n_features = (dest.stop - dest.start) // n_dest
+        self.h_in = _linear(hidden, self.WIDTH, gain)
+        self.f_in = nn.Linear(self.n_features, self.WIDTH, bias=False)
+        nn.init.orthogonal_(self.f_in.weight, gain=gain)
+        self.act = ACTIVATIONS[activation]()
+        self.out = _linear(self.WIDTH, 1, gain=0.01)              # HARL: near-uniform at start
+
+    def dest_features(self, obs: Tensor) -> Tensor:
+        """(..., n_dest, n_features) from observations (..., obs_dim)."""
+        return obs[..., self.dest].unflatten(-1, (self.n_dest, self.n_features))
+
+    def forward(self, h: Tensor, obs: Tensor) -> Tensor:
+        z = self.act(self.h_in(h).unsqueeze(1) + self.f_in(self.dest_features(obs)))
+        return self.out(z)                                         # (B, n_dest, 1)
+
+
+def _obs_head(hidden: int, n_dest: int, k_pull: int, activation: str, slots, dest
+              ) -> nn.Module | None:
+    """The head that reads the observation besides the body's features: SlotHead (`slots`),
+    DestHead (`dest`, one decision), or None (a plain Linear head)."""
+    if dest is not None:
+        if k_pull != 1:
+            raise ValueError(f"DestHead: one decision per sample (k_pull 1), got {k_pull}")
+        return DestHead(hidden, n_dest, dest, activation)
+    if slots is not None:
+        return SlotHead(hidden, n_dest, k_pull, slots, activation)
+    return None
+
+
 class MLPActor(nn.Module):
     noise_dim = 0
 
     def __init__(self, obs_dim: int, k_pull: int, n_dest: int, hidden: int, activation: str,
-                 slots: tuple[slice, ...] | None = None):
+                 slots: tuple[slice, ...] | None = None, dest: slice | None = None):
         super().__init__()
         self.k_pull, self.n_dest = k_pull, n_dest
         self.body = _mlp(obs_dim, hidden, activation)
-        if slots is None:
+        head = _obs_head(hidden, n_dest, k_pull, activation, slots, dest)
+        if head is None:
             self.head = _linear(hidden, n_dest * k_pull, gain=0.01)   # HARL: near-uniform at start
         else:
-            self.slot_head = SlotHead(hidden, n_dest, k_pull, slots, activation)
+            self.obs_head = head
 
     def forward(self, obs: Tensor, noise: Tensor | None = None) -> ActorOut:
         h = self.body(obs)
-        if hasattr(self, "slot_head"):
-            return ActorOut(self.slot_head(h, obs))
+        if hasattr(self, "obs_head"):
+            return ActorOut(self.obs_head(h, obs))
         return ActorOut(self.head(h).view(-1, self.n_dest, self.k_pull))
 
     def aux_loss(self, out: ActorOut, target: Tensor, weight: Tensor,
@@ -132,7 +178,8 @@ class DiffusionActor(nn.Module):
     TIME_DIM = 16
 
     def __init__(self, obs_dim: int, k_pull: int, n_dest: int, hidden: int, activation: str,
-                 latent_dim: int, steps: int, slots: tuple[slice, ...] | None = None):
+                 latent_dim: int, steps: int, slots: tuple[slice, ...] | None = None,
+                 dest: slice | None = None):
         super().__init__()
         self.k_pull, self.n_dest, self.noise_dim, self.steps = k_pull, n_dest, latent_dim, steps
         gain = nn.init.calculate_gain(activation)
@@ -148,12 +195,13 @@ class DiffusionActor(nn.Module):
         nn.init.orthogonal_(self.d_cond.weight, gain=gain)
         self.d_hidden = _linear(hidden, hidden, gain)
         self.d_out = _linear(hidden, latent_dim, gain=1.0)
-        if slots is None:                                                              # psi
+        head = _obs_head(hidden, n_dest, k_pull, activation, slots, dest)
+        if head is None:                                                               # psi
             self.decoder = nn.Sequential(_linear(latent_dim, hidden, gain), act(),
                                          _linear(hidden, n_dest * k_pull, gain=0.01))
-        else:   # psi(z_0) -> features, then the shared head with each slot's task
+        else:   # psi(z_0) -> features, then the head with each slot's task or destination's row
             self.decoder = nn.Sequential(_linear(latent_dim, hidden, gain), act())
-            self.slot_head = SlotHead(hidden, n_dest, k_pull, slots, activation)
+            self.obs_head = head
         abar = vp_alpha_bar(steps)
         self.register_buffer("abar", abar.float(), persistent=False)
         self.register_buffer("t_emb", sinusoidal(torch.arange(1, steps + 1), self.TIME_DIM),
@@ -180,8 +228,8 @@ class DiffusionActor(nn.Module):
             if i > 0:   # DDIM (eta = 0): back to t - 1 along the line through z_t and z_0
                 a, b = self.ddim[i]
                 z = (z * a).add_(z0, alpha=b)
-        if hasattr(self, "slot_head"):
-            logits = self.slot_head(self.decoder(z0), obs)
+        if hasattr(self, "obs_head"):
+            logits = self.obs_head(self.decoder(z0), obs)
         else:
             logits = self.decoder(z0).view(-1, self.n_dest, self.k_pull)
         return ActorOut(logits, features=cond, time_h=time_h, latent=z0)
@@ -204,14 +252,16 @@ class DiffusionActor(nn.Module):
 
 def make_actor(method: str, obs_dim: int, k_pull: int, n_dest: int, hidden: int,
                activation: str, latent_dim: int, steps: int,
-               slots: tuple[slice, ...] | None = None) -> nn.Module:
+               slots: tuple[slice, ...] | None = None, dest: slice | None = None) -> nn.Module:
     """`slots`: where each task slot's features sit in the observation (present, size, slack),
-    for the shared head (training.actor_head: shared); None: the per-slot head."""
+    for the shared head (training.actor_head: shared); `dest`: where the destinations' rows
+    sit, for the per-task decision's DestHead (training.decision: task); neither: the per-slot
+    head."""
     if method == "happo":
-        return MLPActor(obs_dim, k_pull, n_dest, hidden, activation, slots)
+        return MLPActor(obs_dim, k_pull, n_dest, hidden, activation, slots, dest)
     if method == "dhappo":
         return DiffusionActor(obs_dim, k_pull, n_dest, hidden, activation, latent_dim, steps,
-                              slots)
+                              slots, dest)
     raise ValueError(f"method: must be one of ('happo', 'dhappo'), got {method!r}")
 
 
@@ -308,8 +358,9 @@ class _Stacked:
             self.kind, self.shape, self.eps = "norm", first.normalized_shape, first.eps
             self.w = torch.stack([m.weight for m in modules])[:, None]              # (U, 1, n)
             self.b = torch.stack([m.bias for m in modules])[:, None]
-        elif isinstance(first, SlotHead):
-            self.kind, self.head = "slot_head", first
+        elif isinstance(first, (SlotHead, DestHead)):
+            self.kind = "slot_head" if isinstance(first, SlotHead) else "dest_head"
+            self.head = first
             self.h_in, self.out = _Stacked([m.h_in for m in modules]), _Stacked([m.out for m in modules])
             self.f_in = torch.stack([m.f_in.weight.t() for m in modules])           # (U, F, W)
         elif isinstance(first, nn.Sequential):
@@ -319,6 +370,13 @@ class _Stacked:
             self.kind, self.fn = "elementwise", first
 
     def __call__(self, x: Tensor, obs: Tensor | None = None) -> Tensor:
+        if self.kind == "dest_head":     # x (U, E, hidden), obs (U, E, obs_dim) -> (U, E, 1, D)
+            U, E = x.shape[:2]
+            D = self.head.n_dest
+            g = self.head.dest_features(obs).reshape(U, E * D, -1)               # (U, E D, F)
+            z = torch.bmm(g, self.f_in).view(U, E, D, -1)
+            z = self.head.act(z + self.h_in(x).unsqueeze(2)).view(U, E * D, -1)
+            return self.out(z).view(U, E, 1, D)
         if self.kind == "slot_head":     # x (U, E, hidden), obs (U, E, obs_dim) -> (U, E, K, D)
             U, E = x.shape[:2]
             f = self.head.slot_features(obs).reshape(U, -1, self.f_in.shape[1])   # (U, E K, F)
@@ -362,8 +420,8 @@ class StackedActors:
         else:
             self.diffusion = False
             self.body = part("body")
-        self.slot_head = part("slot_head") if hasattr(first, "slot_head") else None
-        if self.slot_head is None and not self.diffusion:
+        self.obs_head = part("obs_head") if hasattr(first, "obs_head") else None
+        if self.obs_head is None and not self.diffusion:
             self.head = part("head")
 
     @torch.no_grad()
@@ -372,8 +430,8 @@ class StackedActors:
         E = obs.shape[0]
         if not self.diffusion:
             h = self.body(x)
-            if self.slot_head is not None:
-                return self.slot_head(h, x).permute(1, 0, 3, 2)   # (E, U, D, K)
+            if self.obs_head is not None:
+                return self.obs_head(h, x).permute(1, 0, 3, 2)    # (E, U, D, K)
             out = self.head(h)
         else:
             cond = self.d_cond(self.encoder(x))                  # (U, E, hidden)
@@ -385,8 +443,8 @@ class StackedActors:
                     a, b = self.ddim[i]
                     z = (z * a).add_(z0, alpha=b)
             out = self.decoder(z0)
-            if self.slot_head is not None:
-                return self.slot_head(out, x).permute(1, 0, 3, 2)
+            if self.obs_head is not None:
+                return self.obs_head(out, x).permute(1, 0, 3, 2)
         return out.view(self.n_agents, E, self.n_dest, self.k_pull).transpose(0, 1)
 
 

@@ -1,10 +1,13 @@
 """Training throughput: `python -m lain.marl.bench [--json]` (and `python -m lain.bench train`).
 
-One env-step = one slot of one episode, all agents. For each method, one warm-up update, then
-timed updates at the pipeline's settings (params.yaml: n_envs, minibatch_size, ppo_epochs, ...)
-with 6 UAVs, hidden 128, latent 32, K = 5. Reported: env-steps/s of the whole loop (wall clock),
-the time per update split into rollout (simulator vs policy) and update, and env-steps per
-second of this process's CPU time, which other work on a shared machine disturbs less.
+One env-step = one slot of one episode, all agents; a decision = one task's destination (an
+active task slot). For each method, one warm-up update, then timed updates at the pipeline's
+settings (params.yaml: decision, n_envs, minibatch_size, ppo_epochs, ...) with 6 UAVs, hidden
+128, latent 32, K = 5. Reported: env-steps/s and decisions/s of the whole loop (wall clock),
+the time per update split into rollout (the simulator's step, the per-task decisions'
+bookkeeping (lain.decisions), the policy) and update, and env-steps per second of this
+process's CPU time, which other work on a shared machine disturbs less. The speed that counts
+is time to quality (`python -m lain.bench learn`); this says where an update's time goes.
 """
 from __future__ import annotations
 
@@ -20,9 +23,8 @@ import torch
 from lain.config import load_params, with_overrides
 from lain.marl.train import METHODS, Runner
 
-__all__ = ["bench_train", "TARGETS"]
+__all__ = ["bench_train"]
 
-TARGETS = {"happo": 5000.0, "dhappo": 2500.0}     # env-steps/s asked for, one core
 BENCH_SIZES = {"scenario.n_uavs": 6, "training.hidden": 128, "training.latent_dim": 32,
                "training.diffusion_steps": 5}
 
@@ -43,11 +45,11 @@ def bench_one(method: str, params, updates: int = 2, seed: int = 0) -> dict:
     steps = updates * runner.steps_per_update
     t = runner.timing
     return {"method": method, "env_steps_per_s": steps / wall,
-            "target_env_steps_per_s": TARGETS[method],
-            "meets_target": bool(steps / wall >= TARGETS[method]),
+            "decisions_per_s": t["decisions"] / wall,
             "rollout_s_per_update": t["rollout_s"] / updates,
             "env_s_per_update": t["env_s"] / updates,
-            "policy_s_per_update": (t["rollout_s"] - t["env_s"]) / updates,
+            "bookkeeping_s_per_update": t["track_s"] / updates,
+            "policy_s_per_update": (t["rollout_s"] - t["env_s"] - t["track_s"]) / updates,
             "update_s_per_update": t["update_s"] / updates,
             "env_steps_per_cpu_s": steps / (t["rollout_cpu_s"] + t["update_cpu_s"]),
             "env_steps_per_update": runner.steps_per_update}
@@ -61,7 +63,8 @@ def bench_train(json: bool = False, methods: tuple[str, ...] = METHODS, updates:
     params = with_overrides(params, {**BENCH_SIZES, **(overrides or {})})
     cfg = params.training
     torch.set_num_threads(cfg.torch_threads)
-    settings = (f"{params.scenario.n_uavs} UAVs, k_pull {params.scenario.k_pull}, n_envs "
+    settings = (f"decision {cfg.decision}, "
+                f"{params.scenario.n_uavs} UAVs, k_pull {params.scenario.k_pull}, n_envs "
                 f"{cfg.n_envs} x {params.scenario.slots} slots per update, minibatch "
                 f"{cfg.minibatch_size}, {cfg.ppo_epochs} epochs, hidden {cfg.hidden}, latent "
                 f"{cfg.latent_dim}, K {cfg.diffusion_steps}, {cfg.torch_threads} torch thread(s), "
@@ -74,15 +77,15 @@ def bench_train(json: bool = False, methods: tuple[str, ...] = METHODS, updates:
 
 def table(result: dict) -> str:
     lines = [f"# train throughput ({result['machine']})", result["settings"],
-             f"{'method':8s} {'env-steps/s':>12s} {'target':>8s} {'rollout s':>10s} "
-             f"{'(env)':>7s} {'(policy)':>9s} {'update s':>9s} {'per cpu-s':>10s}"
-             "   (seconds per update)"]
+             f"{'method':8s} {'env-steps/s':>12s} {'decisions/s':>12s} {'rollout s':>10s} "
+             f"{'(env)':>7s} {'(bookkeeping)':>14s} {'(policy)':>9s} {'update s':>9s} "
+             f"{'per cpu-s':>10s}   (seconds per update)"]
     for r in result["rows"]:
         lines.append(f"{r['method']:8s} {r['env_steps_per_s']:12.0f} "
-                     f"{r['target_env_steps_per_s']:8.0f} {r['rollout_s_per_update']:10.3f} "
-                     f"{r['env_s_per_update']:7.3f} {r['policy_s_per_update']:9.3f} "
-                     f"{r['update_s_per_update']:9.3f} {r['env_steps_per_cpu_s']:10.0f}"
-                     + ("" if r["meets_target"] else "  below target"))
+                     f"{r['decisions_per_s']:12.0f} {r['rollout_s_per_update']:10.3f} "
+                     f"{r['env_s_per_update']:7.3f} {r['bookkeeping_s_per_update']:14.3f} "
+                     f"{r['policy_s_per_update']:9.3f} {r['update_s_per_update']:9.3f} "
+                     f"{r['env_steps_per_cpu_s']:10.0f}")
     return "\n".join(lines)
 
 

@@ -26,6 +26,8 @@ class Rollout:
     values: Tensor     # (T + 1, E) normalised V predictions; row T is the bootstrap V(s_T)
     rewards: Tensor    # (T, E) team reward = mean over agents (model.md §7)
     dones: Tensor      # (T, E) bool: step t ended the episode (a true terminal)
+    slot_end: Tensor   # (T,) bool: step t is the last decision of its slot (always, but for
+                       # per-task decisions, where a slot is several steps)
 
     @classmethod
     def empty(cls, T: int, E: int, U: int, obs_dim: int, state_dim: int, k_pull: int,
@@ -35,7 +37,8 @@ class Rollout:
                    z(T, E, U, n_dest, k_pull, dtype=torch.bool),
                    z(T, E, U, k_pull, dtype=torch.bool),
                    z(T, E, U, k_pull, dtype=torch.int64), z(T, E, U, noise_dim),
-                   z(T + 1, E), z(T, E), z(T, E, dtype=torch.bool))
+                   z(T + 1, E), z(T, E), z(T, E, dtype=torch.bool),
+                   torch.ones(T, dtype=torch.bool))
 
     def put_obs(self, t: int, step) -> None:
         """Store what the agents see at step t (an env Step)."""
@@ -58,21 +61,24 @@ class Rollout:
         return Rollout(**{f.name: getattr(self, f.name).to(device) for f in fields(self)})
 
 
-def gae(rewards: Tensor, values: Tensor, dones: Tensor, gamma: float, lam: float
+def gae(rewards: Tensor, values: Tensor, dones: Tensor, gamma: float | Tensor, lam: float
         ) -> tuple[Tensor, Tensor]:
     """Generalised advantage estimation, time-major.
 
     rewards, dones: (T, E); values: (T + 1, E) denormalised, values[T] = V(s_T) for a rollout cut
-    before the episode ends. A done at step t is a true terminal (the state carries the time):
-    nothing is bootstrapped across it, and the next row belongs to a new episode.
+    before the episode ends. gamma: one discount, or one per step (T,): from step t to t + 1.
+    A done at step t is a true terminal (the state carries the time): nothing is bootstrapped
+    across it, and the next row belongs to a new episode.
     Returns (advantages, returns), each (T, E).
     """
     T = rewards.shape[0]
     adv = torch.zeros_like(rewards)
     last = torch.zeros_like(rewards[0])
+    per_step = torch.is_tensor(gamma)
     for t in reversed(range(T)):
+        g = gamma[t] if per_step else gamma
         live = 1.0 - dones[t].float()
-        delta = rewards[t] + gamma * values[t + 1] * live - values[t]
-        last = delta + gamma * lam * live * last
+        delta = rewards[t] + g * values[t + 1] * live - values[t]
+        last = delta + g * lam * live * last
         adv[t] = last
     return adv, adv + values[:-1]

@@ -44,11 +44,24 @@ class Sizes:
     diffusion_steps: int
     actor_head: str = "per_slot"     # training.actor_head (defaults: checkpoints made before it)
     n_areas: int = 0                 # locates the task-slot features in the observation
+    decision: str = "slot"           # training.decision: slot (k_pull heads) | task (one per task)
+
+    @property
+    def decisions_per_step(self) -> int:
+        """Task slots one actor call decides: k_pull (decision slot), 1 (decision task)."""
+        return 1 if self.decision == "task" else self.k_pull
+
+    def dest(self) -> slice | None:
+        """Where the destinations' rows sit in a task decision's observation (DestHead)."""
+        if self.decision != "task":
+            return None
+        from lain.decisions import decision_layout
+        return decision_layout(self.n_dest, self.n_agents)["dest"]
 
     def slots(self) -> tuple[slice, ...] | None:
         """Where the shared head reads each slot's task (present, size, slack); None for the
-        per-slot head."""
-        if self.actor_head != "shared":
+        per-slot head (and for a task decision, whose DestHead reads the destinations)."""
+        if self.actor_head != "shared" or self.decision == "task":
             return None
         if self.n_areas < 1:
             raise ValueError("training.actor_head: 'shared' needs the env's n_areas (where the "
@@ -58,8 +71,9 @@ class Sizes:
         return tuple(layout[k] for k in ("task_present", "task_size", "task_slack"))
 
     def make_actor(self) -> nn.Module:
-        return make_actor(self.method, self.obs_dim, self.k_pull, self.n_dest, self.hidden,
-                          self.activation, self.latent_dim, self.diffusion_steps, self.slots())
+        return make_actor(self.method, self.obs_dim, self.decisions_per_step, self.n_dest,
+                          self.hidden, self.activation, self.latent_dim, self.diffusion_steps,
+                          self.slots(), self.dest())
 
 
 # --- the formulas of HAPPO, kept short on purpose ---------------------------------------------
@@ -170,7 +184,10 @@ class HAPPO:
         self._acting = None                              # the weights change below
         ro = ro.to(self.device)
         values = self.value_norm.denormalize(ro.values) if self.value_norm else ro.values
-        adv, returns = gae(ro.rewards, values, ro.dones, cfg.gamma, cfg.gae_lambda)
+        # discount per step: gamma from a slot's last decision to the next slot, substep_gamma
+        # between the decisions of one slot (decision task; every step ends a slot otherwise)
+        gamma = torch.where(ro.slot_end, cfg.gamma, cfg.substep_gamma).to(values.dtype)
+        adv, returns = gae(ro.rewards, values, ro.dones, gamma, cfg.gae_lambda)
         adv, n = adv.reshape(-1), adv.numel()
         factor = torch.ones(n, device=self.device)
         agg = cfg.action_aggregation

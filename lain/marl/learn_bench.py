@@ -73,7 +73,11 @@ def bench_learn(methods=("happo", "dhappo"), seeds=(0, 1, 2), steps: int | None 
     p = with_overrides(p, over)
     ev = p.evaluation
     refs = {m: float(evaluate(m, p, ev.episodes, ev.validation_seed).completion_ratio.mean())
-            for m in ("lb-rbo", "coord-greedy")}
+            for m in ("lb-rbo", "random-mix", "coord-greedy")}
+    # the learners' target: >= 2 points above the better state-blind or rule-based yardstick
+    # and at least half way from it to the coordinated greedy
+    better = max(refs["lb-rbo"], refs["random-mix"])
+    refs["target"] = max(better + 0.02, better + 0.5 * (refs["coord-greedy"] - better))
     jobs = [(m, s) for m in methods for s in seeds]
     with tempfile.TemporaryDirectory() as tmp:
         if workers > 1:

@@ -1,7 +1,10 @@
 """A trained checkpoint as an offloader: `offloader(env, step) -> actions` (n_envs, U, k_pull).
 
-It reads only what a deployed UAV would have: step.obs and step.action_mask (active slots need
-no special care: an empty slot allows only destination 0, and the env ignores inactive slots).
+A per-slot policy (training.decision: slot) reads only step.obs and step.action_mask (active
+slots need no special care: an empty slot allows only destination 0, and the env ignores
+inactive slots). A per-task policy (decision: task) decides the slot's tasks in sub-steps
+(lain.decisions), each decision reading its task and what the slot's earlier admissions left
+at each destination.
 """
 from __future__ import annotations
 
@@ -11,11 +14,12 @@ import numpy as np
 import torch
 from torch import nn
 
+from lain.decisions import decide_slot, decision_dims
 from lain.marl.actors import StackedActors, act_all
 from lain.marl.checkpoint import CheckpointError, read_checkpoint
 from lain.marl.happo import Sizes
 
-__all__ = ["LearnedOffloader", "load_policy", "step_actions"]
+__all__ = ["LearnedOffloader", "load_policy", "step_actions", "policy_actions"]
 
 
 class LearnedOffloader:
@@ -30,6 +34,8 @@ class LearnedOffloader:
         s, want = self.sizes, {"n_agents": self.sizes.n_agents, "obs_dim": self.sizes.obs_dim,
                                "k_pull": self.sizes.k_pull, "n_dest": self.sizes.n_dest}
         got = {k: int(getattr(env, k)) for k in want}
+        if s.decision == "task":                    # a decision's observation, not the slot's
+            got["obs_dim"] = decision_dims(env)[0]
         if got != want:
             diff = ", ".join(f"{k} {want[k]} (trained) vs {got[k]} (this env)"
                              for k in want if want[k] != got[k])
@@ -38,7 +44,8 @@ class LearnedOffloader:
 
     def __call__(self, env, step) -> np.ndarray:
         self.check(env)
-        return step_actions(self.acting, step, self.generator, self.deterministic)
+        return policy_actions(self.acting, self.sizes.decision, env, step, self.generator,
+                              self.deterministic)
 
 
 def step_actions(acting: StackedActors, step, generator: torch.Generator | None,
@@ -48,6 +55,20 @@ def step_actions(acting: StackedActors, step, generator: torch.Generator | None,
     obs = torch.from_numpy(np.asarray(step.obs, dtype=np.float32))
     allowed = torch.from_numpy(np.asarray(step.action_mask, dtype=bool)).transpose(-1, -2)
     return act_all(acting, obs, allowed, generator, deterministic)[0].cpu().numpy()
+
+
+def policy_actions(acting: StackedActors, decision: str, env, step,
+                   generator: torch.Generator | None, deterministic: bool) -> np.ndarray:
+    """The slot's destinations (n_envs, U, k_pull) under either decision design: here, in
+    training's validation and in evaluation alike."""
+    if decision == "slot":
+        return step_actions(acting, step, generator, deterministic)
+
+    def choose(j, obs, allowed, active, decisions):
+        obs_t = torch.from_numpy(obs)
+        allowed_t = torch.from_numpy(allowed).unsqueeze(-1)            # (E, U, D, 1)
+        return act_all(acting, obs_t, allowed_t, generator, deterministic)[0][..., 0].cpu().numpy()
+    return decide_slot(env, choose)
 
 
 def load_policy(checkpoint_path: str | Path, device: str = "cpu", deterministic: bool = True,

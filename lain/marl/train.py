@@ -30,7 +30,7 @@ from lain.config import Params, Scenario
 from lain.marl.buffer import Rollout
 from lain.marl.checkpoint import CheckpointError, read_checkpoint, save_checkpoint
 from lain.marl.happo import HAPPO, Sizes
-from lain.marl.policy import step_actions
+from lain.marl.policy import policy_actions
 
 __all__ = ["METHODS", "Runner", "TrainResult", "train", "train_seeds", "resolve_device",
            "CURVE_METRICS", "VALIDATION_PREFIX", "TRAINING_CODE", "code_fingerprint", "FOREIGN"]
@@ -53,7 +53,7 @@ EnvFactory = Callable[[int], Any]      # update index -> a BatchedEnv-like objec
 # (tested), so that "same code" means the same to dvc and to a resumed run. config.py is not in
 # it: what it decides reaches a run through the params in its identity.
 TRAINING_CODE = ("marl", "env.py", "world.py", "channel.py", "energy.py", "auction.py",
-                 "assigners.py", "experiments.py")
+                 "assigners.py", "decisions.py", "experiments.py")
 # What train() does with a checkpoint in out_dir it cannot simply continue (see train()).
 FOREIGN = ("raise", "restart")
 
@@ -153,10 +153,14 @@ class Runner:
         self.make_env = make_env or default_env_factory(params, seed, self.scenarios)
         self._env = self.make_env(0)
         e = self._env
-        self.sizes = Sizes(method, e.n_agents, e.obs_dim, e.state_dim, e.k_pull, e.n_dest,
+        obs_dim, state_dim = e.obs_dim, e.state_dim
+        if cfg.decision == "task":
+            from lain.decisions import decision_dims
+            obs_dim, state_dim = decision_dims(e)
+        self.sizes = Sizes(method, e.n_agents, obs_dim, state_dim, e.k_pull, e.n_dest,
                            cfg.hidden, cfg.activation, cfg.latent_dim, cfg.diffusion_steps,
-                           cfg.actor_head, getattr(e, "n_areas", 0))   # only the shared
-                                                                       # head needs n_areas
+                           cfg.actor_head, getattr(e, "n_areas", 0),   # only the shared
+                           cfg.decision)                               # head needs n_areas
         # Network initialisation from the run's seed, without touching the process's RNG: every
         # later draw uses the run's own generators below, so nothing global is read or changed.
         with torch.random.fork_rng(devices=[]):
@@ -184,6 +188,8 @@ class Runner:
 
     def collect(self) -> tuple[Rollout, pd.DataFrame]:
         """One episode of every env under the current policies."""
+        if self.cfg.decision == "task":
+            return self._collect_tasks()
         t0, c0 = time.perf_counter(), time.process_time()
         env = self._env_for(self.update_idx)
         s = self.sizes
@@ -204,9 +210,67 @@ class Runner:
         ro.values[T] = self.algo.values(torch.from_numpy(np.asarray(step.state, np.float32))).cpu()
         metrics = env.metrics()
         self.timing["env_s"] += env_s
+        self.timing["decisions"] += float(ro.active.sum())
         self.timing["rollout_s"] += time.perf_counter() - t0
         self.timing["rollout_cpu_s"] += time.process_time() - c0
         return ro, metrics
+
+    def _collect_tasks(self) -> tuple[Rollout, pd.DataFrame]:
+        """One episode of every env, each slot's tasks decided in sub-steps (lain.decisions):
+        one rollout step per sub-step, rewarded with the mean over agents of the reward of the
+        task each decided (Eq. 38, per task; known once the env has admitted the slot)."""
+        from lain.decisions import SlotDecisions
+        t0, c0 = time.perf_counter(), time.process_time()
+        env = self._env_for(self.update_idx)
+        T, E = self.params.scenario.slots, self.cfg.n_envs
+        rows: dict[str, list] = defaultdict(list)
+        env_s = track_s = 0.0
+        clock = time.perf_counter
+        step = env.reset()
+        for t in range(T):
+            t1 = clock()
+            d = SlotDecisions(env)
+            actions = np.zeros((E, env.n_agents, env.k_pull), np.int64)
+            for j in range(d.n_substeps):
+                obs, allowed, active = d.observe(j)
+                state = torch.from_numpy(d.state(obs))
+                t2 = clock()
+                obs_t, allowed_t = torch.from_numpy(obs), torch.from_numpy(allowed)[..., None]
+                a, noise = self.algo.act(obs_t, allowed_t, self.gen)
+                choice = np.where(active, a[..., 0].cpu().numpy(), 0)
+                t3 = clock()
+                d.admit(j, choice)
+                track_s += (t2 - t1) + (clock() - t3)
+                t1 = clock()
+                actions[:, :, j] = choice
+                rows["obs"].append(obs_t)
+                rows["state"].append(state)
+                rows["allowed"].append(allowed_t)
+                rows["active"].append(torch.from_numpy(active)[..., None])
+                rows["actions"].append(torch.from_numpy(choice)[..., None])
+                rows["noise"].append(noise.cpu())
+                rows["slot_end"].append(j == d.n_substeps - 1)
+            t2 = clock()
+            step = env.step(actions)
+            env_s += clock() - t2
+            per_task = torch.from_numpy(step.task_reward[:, :, :d.n_substeps]).mean(1)   # (E, J)
+            rows["rewards"] += list(per_task.T)
+            last = torch.from_numpy(np.asarray(step.done, dtype=bool))
+            rows["dones"] += [torch.zeros(E, dtype=torch.bool)] * (d.n_substeps - 1) + [last]
+        # V of every sub-step in one pass (the critic does not act); the episode has ended
+        # (every env at once), so the bootstrap row is never used
+        state = torch.stack(rows["state"])
+        values = torch.cat([self.algo.values(state.flatten(0, 1)).cpu().view(-1, E),
+                            torch.zeros(1, E)])
+        ro = Rollout(**{k: torch.stack(rows[k]) for k in ("obs", "allowed", "active", "actions",
+                                                          "noise", "rewards", "dones")},
+                     state=state, values=values, slot_end=torch.tensor(rows["slot_end"]))
+        self.timing["env_s"] += env_s
+        self.timing["track_s"] += track_s
+        self.timing["decisions"] += float(ro.active.sum())
+        self.timing["rollout_s"] += time.perf_counter() - t0
+        self.timing["rollout_cpu_s"] += time.process_time() - c0
+        return ro, env.metrics()
 
     def learn(self, ro: Rollout) -> dict:
         t0, c0 = time.perf_counter(), time.process_time()
@@ -226,12 +290,17 @@ class Runner:
             ev, sc = self.params.evaluation, self.params.scenario
             self._val_env = BatchedEnv(sc, ev.episodes, ev.validation_seed, assigner=sc.assigner)
 
-        acting = self.algo.acting()
-        m = run(self._val_env, lambda env, step: step_actions(acting, step, None, True))
+        acting, decision = self.algo.acting(), self.sizes.decision
+        m = run(self._val_env, lambda env, step: policy_actions(acting, decision, env, step,
+                                                                None, True))
         self.timing["validate_s"] += time.perf_counter() - t0
         return {VALIDATION_PREFIX + k: float(m[k].mean()) for k in CURVE_METRICS}
 
     def run_update(self) -> dict:
+        every = self.cfg.eval_every_updates
+        if every and self.update_idx == 0 and not self.curve:
+            # the untrained policy: where the validation curve starts
+            self.curve.append({"update": 0, "env_steps": 0, **self.validate()})
         ro, metrics = self.collect()
         info = self.learn(ro)
         self.update_idx += 1
@@ -239,7 +308,6 @@ class Runner:
         row = {"update": self.update_idx, "env_steps": self.env_steps, "episodes": len(metrics)}
         for k in CURVE_METRICS:
             row[k] = float(metrics[k].mean()) if len(metrics) else float("nan")
-        every = self.cfg.eval_every_updates
         if every and (self.update_idx % every == 0 or self.update_idx == self.n_updates()):
             row.update(self.validate())
         row.update(info)
