@@ -74,10 +74,10 @@ def test_pushed_models_pull_into_a_fresh_clone_and_nothing_retrains(smoke, tmp_p
 
 
 def test_interrupted_train_stage_resumes_from_its_checkpoint(tmp_path):
-    # 50 updates of the smoke profile's 400 env-steps: long enough that Ctrl-C lands mid-run
-    # (on SIGINT papermill shuts the kernel down, gracefully first: a run with only seconds
-    # left may finish meanwhile)
-    steps = 20000
+    # 10 updates of the smoke profile's 400 env-steps (~5 s each, validation included): long
+    # enough that Ctrl-C lands mid-run (on SIGINT papermill shuts the kernel down, gracefully
+    # first: a run with only seconds left may finish meanwhile)
+    steps = 4000
     work = scratch_copy(tmp_path / "work", edit=lambda text: text.replace(
         "    training.total_env_steps: 800\n", f"    training.total_env_steps: {steps}\n", 1))
     assert STAGE in _dvc(work, "stage", "list").stdout
@@ -87,7 +87,7 @@ def test_interrupted_train_stage_resumes_from_its_checkpoint(tmp_path):
     smoke = load_params(work / "params.yaml", profile="smoke")
     params, scenarios = setting_params(smoke, "default"), training_scenarios(smoke, "default")
     n_updates = steps // (params.training.n_envs * params.scenario.slots)
-    assert n_updates == 50 and params.training.checkpoint_every_updates == 1
+    assert n_updates == 10 and params.training.checkpoint_every_updates == 1
 
     ckpt = work / "models" / "happo" / "default" / "0" / "checkpoint.pt"
     log = open(tmp_path / "first.log", "w")
@@ -133,7 +133,8 @@ def test_interrupted_train_stage_resumes_from_its_checkpoint(tmp_path):
                       for o in c.get("outputs", []))
     assert f"resuming from update {stopped} of {n_updates}" in printed, printed[-2000:]
     final = read_checkpoint(ckpt)
-    assert final["update"] == n_updates and len(final["curve"]) == n_updates
+    # the curve: the untrained policy's validation, then one row per update
+    assert final["update"] == n_updates and len(final["curve"]) == n_updates + 1
 
     from lain.marl import train
     ref = train("happo", params, 0, tmp_path / "uninterrupted", progress=False,
