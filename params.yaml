@@ -103,21 +103,25 @@ training:                     # HAPPO / D-HAPPO (model.md §10); HARL's HAPPO de
                               # return within its slot is its sub-step's reward (the task just decided,
                               # Eq. 38), chosen on the validation episodes over 1 (README, "Training
                               # settings")
-  n_envs: 4                   # episodes collected in parallel (BatchedEnv, no subprocesses); one update
+  n_envs: 3                   # episodes collected in parallel (BatchedEnv, no subprocesses); one update
                               # = one whole episode of each: n_envs * scenario.slots env-steps (HARL's
-                              # n_rollout_threads x episode_length, here 4 x 100): ~36k decisions
-  total_env_steps: 4000       # env-steps per run (one = one slot of one episode): 10 updates, so the
+                              # n_rollout_threads x episode_length, here 3 x 100): ~27k decisions.
+                              # Chosen on the validation episodes: 2, 3 and 4 reach the same plateau
+                              # (within 0.2 points, README "Training settings"); 3 keeps three
+                              # episodes per update of each setting the six-UAV policy plays, at ~3/4
+                              # of 4's cost
+  total_env_steps: 3000       # env-steps per run (one = one slot of one episode): 10 updates, so the
                               # six-UAV policy sees each of its ten settings once. By `python -m
-                              # lain.bench learn` both learners are at their plateau after 1-2 updates
+                              # lain.bench learn` both learners are at their plateau after 1-3 updates
                               # (README, Learners)
   ppo_epochs: 3               # chosen on the validation episodes (README, "Training settings"): with
-                              # ~6k decisions per agent per update, HARL's 5 epochs did no better at
+                              # ~5-6k decisions per agent per update, HARL's 5 epochs did no better at
                               # ~1.2x the run's cost; used for actors and critic
   minibatch_size: 1024        # decisions (task: one task each; slot: an agent's slot) per actor
                               # minibatch, states per critic minibatch, of that agent's samples with an
                               # active task (HARL's active masks), ceil(n/1024) nearly equal parts per
                               # epoch. Table II's 128 is of the paper's one-task agent-steps; 1024 keeps
-                              # an update's cost in line with its ~36k decisions (README, "Training
+                              # an update's cost in line with its ~27k decisions (README, "Training
                               # settings")
   clip: 0.2                   # HARL default; also the value-loss clip (HARL uses one clip_param)
   gamma: 0.99                 # HARL default

@@ -78,28 +78,30 @@ class SlotDecisions:
         self.eye = np.eye(U, dtype=np.float32)
         self.E, self.U, self.K, self.D = E, U, K, D
         self._e3 = np.arange(E)[:, None, None]
+        self._e2, self._u2 = np.arange(E)[:, None], np.arange(U)[None, :]
+        self._earlier = np.tri(U, k=-1, dtype=bool)[None]                 # [u, u'] = u' < u
 
     def _candidates(self, j: int):
-        """For task slot j of every (env, UAV), per destination: (base, upload, n_new, tcp,
-        admissible), base = t0 + W + s as the env computes it."""
+        """For task slot j of every (env, UAV), per destination: the task's bits and deadline,
+        the queue W, compute time s, full-band upload time u, uploads n_new counting it,
+        completion t_cp = t0 + W + s + n_new u as the env computes it, and admissibility."""
         v = self.view
         bits = v.bits[:, :, j, None]                                       # (E, U, 1)
         dl = v.deadline_s[:, :, j, None]
         work, n_up, cap = (x[self._e3, self.node] for x in (self.work, self.n_up, self.cap))
         serve = bits * self.cycles_per_bit / self.hz
         up = np.where(self.remote, bits / self.rate, 0.0)
-        base = (work + serve) + self.t0
         n_new = n_up + self.remote
-        tcp = base + n_new * up
+        tcp = ((work + serve) + self.t0) + n_new * up
         ok = (tcp <= dl) & (n_new <= cap) & v.avail
-        return bits, dl, work, serve, up, base, n_new, tcp, ok
+        return bits, dl, work, serve, up, n_new, tcp, ok
 
     def observe(self, j: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Sub-step j: (obs (E, U, obs_dim) float32, allowed (E, U, D) bool, active (E, U))."""
         v, L, tau = self.view, self.layout, self.tau
         E, U, D = self.E, self.U, self.D
         active = v.active[:, :, j]
-        bits, dl, work, serve, up, base, n_new, tcp, ok = self._candidates(j)
+        bits, dl, work, serve, up, n_new, tcp, ok = self._candidates(j)
         f = np.empty((E, U, D, len(DEST_FEATURES)), np.float32)
         f[..., 0] = v.avail
         f[..., 1] = np.minimum(n_new * up / tau, CLIP)
@@ -131,27 +133,38 @@ class SlotDecisions:
 
     def admit(self, j: int, choices: np.ndarray) -> np.ndarray:
         """Apply sub-step j's choices (E, U) in UAV order with the env's admission rule; returns
-        which were admitted (E, U). Inactive task slots change nothing."""
+        which were admitted (E, U). Inactive task slots change nothing.
+
+        Only tasks sent to the same node of the same env depend on each other. So the tasks are
+        taken in rounds: round r holds, at every (env, node), the r-th active task sent there
+        in UAV order. The tasks of a round touch distinct queues and are decided at once, and
+        the rounds keep each queue's UAV order: the same result as one UAV after another, in
+        as many rounds as the busiest node has tasks (usually far fewer than U)."""
         v = self.view
         active = v.active[:, :, j]
-        e = np.arange(self.E)
+        eu = (self._e2, self._u2, choices)
+        node, remote = self.node[eu], self.remote[eu]                       # (E, U)
+        bits, dl = v.bits[:, :, j], v.deadline_s[:, :, j]
+        up = np.where(remote, bits / self.rate[eu], 0.0)
+        serve = bits * self.cycles_per_bit / self.hz[eu]
+        # the earlier active UAVs of the same env that chose the same node
+        rank = ((node[:, :, None] == node[:, None, :]) & active[:, None, :]
+                & self._earlier).sum(axis=2)
         admitted = np.zeros((self.E, self.U), bool)
-        for u in range(self.U):         # against the queues as the earlier UAVs left them
-            c = choices[:, u]
-            n, remote = self.node[e, u, c], self.remote[e, u, c]
-            bits, dl = v.bits[:, u, j], v.deadline_s[:, u, j]
-            up = np.where(remote, bits / self.rate[e, u, c], 0.0)
-            w_after = self.work[e, n] + bits * self.cycles_per_bit / self.hz[e, u, c]
+        for r in range(int(rank[active].max(initial=-1)) + 1):
+            e, u = np.nonzero(active & (rank == r))
+            n, up_i, dl_i = node[e, u], up[e, u], dl[e, u]
+            w_after = self.work[e, n] + serve[e, u]
             base = w_after + self.t0
-            n_new = self.n_up[e, n] + (up > 0)
-            adm = active[:, u] & (base + n_new * up <= dl) & (n_new <= self.cap[e, n])
+            n_new = self.n_up[e, n] + (up_i > 0)
+            adm = (base + n_new * up_i <= dl_i) & (n_new <= self.cap[e, n])
             with np.errstate(divide="ignore", invalid="ignore"):
-                own_cap = np.where(up > 0, (dl - base) / up, np.inf)
-            i = np.flatnonzero(adm)
-            self.cap[e[i], n[i]] = np.minimum(self.cap[e[i], n[i]], own_cap[i])
-            self.work[e[i], n[i]] = w_after[i]
-            self.n_up[e[i], n[i]] = n_new[i]
-            admitted[:, u] = adm
+                own_cap = np.where(up_i > 0, (dl_i - base) / up_i, np.inf)
+            e, n = e[adm], n[adm]
+            self.cap[e, n] = np.minimum(self.cap[e, n], own_cap[adm])
+            self.work[e, n] = w_after[adm]
+            self.n_up[e, n] = n_new[adm]
+            admitted[e, u[adm]] = True
         return admitted
 
 

@@ -120,6 +120,30 @@ def plan(deps: dict[str, list[str]], stale: set[str]) -> Plan:
                 stale=set(stale))
 
 
+def prune_lock(root: str | Path) -> list[str]:
+    """Remove from dvc.lock the records of stages that dvc.yaml no longer defines; return their
+    names. DVC keeps such records (a matrix entry dropped from a profile, a renamed stage)
+    forever, and every `dvc` call parses the whole lock file (pure-Python YAML, under the
+    repository lock) two or three times, so they slow every stage's start. Only the named
+    records are removed, with DVC's own round-trip writer, under the repository lock; a stage
+    that comes back later is restored from DVC's run cache or rerun."""
+    from dvc.repo import Repo
+    from dvc.utils.serialize import modify_yaml
+
+    root = Path(root)
+    lock = root / "dvc.lock"
+    if not lock.exists():
+        return []
+    with contextlib.chdir(root), Repo(str(root)) as repo, repo.lock:
+        defined = {s.name for s in repo.index.stages
+                   if Path(s.path).resolve() == (root / "dvc.yaml").resolve()}
+        with modify_yaml(str(lock)) as data:
+            gone = [name for name in data.get("stages", {}) if name not in defined]
+            for name in gone:
+                del data["stages"][name]
+    return gone
+
+
 # --- one stage, on a worker -----------------------------------------------------------------
 
 def _env() -> dict[str, str]:
@@ -247,6 +271,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="start stages matching this (fnmatch, e.g. 'train_fig4@*') before "
                     "others that are ready; repeatable")
     ap.add_argument("--dry-run", action="store_true", help="print the plan and exit")
+    ap.add_argument("--prune-lock", action="store_true",
+                    help="first remove dvc.lock's records of stages that dvc.yaml no longer "
+                    "defines (they slow every stage's start)")
     args = ap.parse_args(argv)
     if args.jobs < 1:
         ap.error("--jobs must be >= 1")
@@ -254,6 +281,10 @@ def main(argv: list[str] | None = None) -> int:
     from dvc.repo import Repo
     root = str(Path(Repo.find_root(os.getcwd())).resolve())
     started = time.perf_counter()
+    if args.prune_lock and not args.dry_run:
+        gone = prune_lock(root)
+        print(f"dvc.lock: {len(gone)} records of stages dvc.yaml no longer defines removed",
+              flush=True)
 
     if args.jobs == 1 and not args.scheduler and not args.slurm and not args.dry_run:
         proc = subprocess.run([sys.executable, "-m", "dvc", "repro", *args.targets], cwd=root,

@@ -87,6 +87,26 @@ def test_failure_stops_only_its_descendants(tiny):
     assert run.returncode == 0 and "dvc status: up to date" in run.stdout, run.stdout + run.stderr
 
 
+def test_prune_lock_drops_only_the_records_of_stages_gone_from_dvc_yaml(tiny):
+    before = yaml.safe_load((tiny / "dvc.lock").read_text())["stages"]
+    assert set(before) == {"a", "b", "c@x", "c@y", "d", "e"}
+    spec = yaml.safe_load((tiny / "dvc.yaml").read_text())
+    del spec["stages"]["e"]                                       # a stage removed
+    spec["stages"]["c"]["foreach"] = ["x"]                        # a matrix entry dropped
+    spec["stages"]["d"]["deps"] = ["c_x.txt"]
+    spec["stages"]["d"]["cmd"] = "cat c_x.txt > d.txt"
+    (tiny / "dvc.yaml").write_text(yaml.safe_dump(spec, sort_keys=False))
+    assert sorted(dispatch.prune_lock(tiny)) == ["c@y", "e"]
+    after = yaml.safe_load((tiny / "dvc.lock").read_text())["stages"]
+    assert after == {k: v for k, v in before.items() if k not in ("c@y", "e")}
+    assert dispatch.prune_lock(tiny) == []                        # nothing more to remove
+    deps, stale = dispatch.read_graph(tiny)
+    assert stale == {"d"}                 # only the stage whose command changed; the kept
+    run = _dispatch(tiny, "--jobs", "2", "--prune-lock")          # records still match
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert "dvc.lock: 0 records" in run.stdout and "dvc status: up to date" in run.stdout
+
+
 # --- the smoke pipeline: sequential vs 2 workers ----------------------------------------------
 
 def _digests(work: Path) -> dict[str, str]:

@@ -20,6 +20,7 @@ import torch
 from torch import Tensor, nn
 
 from lain.config import Training
+from lain.decisions import decision_layout
 from lain.marl.actors import StackedActors, act_all, make_actor, slot_log_prob_and_entropy
 from lain.marl.buffer import Rollout, gae
 from lain.marl.critic import ValueNorm, VCritic, value_loss
@@ -55,7 +56,6 @@ class Sizes:
         """Where the destinations' rows sit in a task decision's observation (DestHead)."""
         if self.decision != "task":
             return None
-        from lain.decisions import decision_layout
         return decision_layout(self.n_dest, self.n_agents)["dest"]
 
     def slots(self) -> tuple[slice, ...] | None:

@@ -27,6 +27,7 @@ import torch
 from tqdm.auto import tqdm
 
 from lain.config import Params, Scenario
+from lain.decisions import decide_slot, decision_dims
 from lain.marl.buffer import Rollout
 from lain.marl.checkpoint import CheckpointError, read_checkpoint, save_checkpoint
 from lain.marl.happo import HAPPO, Sizes
@@ -155,7 +156,6 @@ class Runner:
         e = self._env
         obs_dim, state_dim = e.obs_dim, e.state_dim
         if cfg.decision == "task":
-            from lain.decisions import decision_dims
             obs_dim, state_dim = decision_dims(e)
         self.sizes = Sizes(method, e.n_agents, obs_dim, state_dim, e.k_pull, e.n_dest,
                            cfg.hidden, cfg.activation, cfg.latent_dim, cfg.diffusion_steps,
@@ -219,44 +219,42 @@ class Runner:
         """One episode of every env, each slot's tasks decided in sub-steps (lain.decisions):
         one rollout step per sub-step, rewarded with the mean over agents of the reward of the
         task each decided (Eq. 38, per task; known once the env has admitted the slot)."""
-        from lain.decisions import SlotDecisions
         t0, c0 = time.perf_counter(), time.process_time()
         env = self._env_for(self.update_idx)
         T, E = self.params.scenario.slots, self.cfg.n_envs
         rows: dict[str, list] = defaultdict(list)
-        env_s = track_s = 0.0
+        env_s = policy_s = decide_s = 0.0
         clock = time.perf_counter
+
+        def choose(j, obs, allowed, active, decisions):
+            nonlocal policy_s
+            rows["state"].append(torch.from_numpy(decisions.state(obs)))
+            t1 = clock()
+            obs_t, allowed_t = torch.from_numpy(obs), torch.from_numpy(allowed)[..., None]
+            a, noise = self.algo.act(obs_t, allowed_t, self.gen)
+            choice = np.where(active, a[..., 0].cpu().numpy(), 0)
+            policy_s += clock() - t1
+            rows["obs"].append(obs_t)
+            rows["allowed"].append(allowed_t)
+            rows["active"].append(torch.from_numpy(active)[..., None])
+            rows["actions"].append(torch.from_numpy(choice)[..., None])
+            rows["noise"].append(noise.cpu())
+            return choice
+
         step = env.reset()
         for t in range(T):
+            t1, n_before = clock(), len(rows["obs"])
+            actions = decide_slot(env, choose)
+            decide_s += clock() - t1
+            n_sub = len(rows["obs"]) - n_before
+            rows["slot_end"] += [False] * (n_sub - 1) + [True]
             t1 = clock()
-            d = SlotDecisions(env)
-            actions = np.zeros((E, env.n_agents, env.k_pull), np.int64)
-            for j in range(d.n_substeps):
-                obs, allowed, active = d.observe(j)
-                state = torch.from_numpy(d.state(obs))
-                t2 = clock()
-                obs_t, allowed_t = torch.from_numpy(obs), torch.from_numpy(allowed)[..., None]
-                a, noise = self.algo.act(obs_t, allowed_t, self.gen)
-                choice = np.where(active, a[..., 0].cpu().numpy(), 0)
-                t3 = clock()
-                d.admit(j, choice)
-                track_s += (t2 - t1) + (clock() - t3)
-                t1 = clock()
-                actions[:, :, j] = choice
-                rows["obs"].append(obs_t)
-                rows["state"].append(state)
-                rows["allowed"].append(allowed_t)
-                rows["active"].append(torch.from_numpy(active)[..., None])
-                rows["actions"].append(torch.from_numpy(choice)[..., None])
-                rows["noise"].append(noise.cpu())
-                rows["slot_end"].append(j == d.n_substeps - 1)
-            t2 = clock()
             step = env.step(actions)
-            env_s += clock() - t2
-            per_task = torch.from_numpy(step.task_reward[:, :, :d.n_substeps]).mean(1)   # (E, J)
+            env_s += clock() - t1
+            per_task = torch.from_numpy(step.task_reward[:, :, :n_sub]).mean(1)       # (E, J)
             rows["rewards"] += list(per_task.T)
             last = torch.from_numpy(np.asarray(step.done, dtype=bool))
-            rows["dones"] += [torch.zeros(E, dtype=torch.bool)] * (d.n_substeps - 1) + [last]
+            rows["dones"] += [torch.zeros(E, dtype=torch.bool)] * (n_sub - 1) + [last]
         # V of every sub-step in one pass (the critic does not act); the episode has ended
         # (every env at once), so the bootstrap row is never used
         state = torch.stack(rows["state"])
@@ -266,7 +264,7 @@ class Runner:
                                                           "noise", "rewards", "dones")},
                      state=state, values=values, slot_end=torch.tensor(rows["slot_end"]))
         self.timing["env_s"] += env_s
-        self.timing["track_s"] += track_s
+        self.timing["track_s"] += decide_s - policy_s     # SlotDecisions' bookkeeping
         self.timing["decisions"] += float(ro.active.sum())
         self.timing["rollout_s"] += time.perf_counter() - t0
         self.timing["rollout_cpu_s"] += time.process_time() - c0
