@@ -107,13 +107,23 @@ class BatchedEnv:
 
     def __init__(self, scenario: Scenario, n_envs: int = 1, seed: int = 0,
                  assigner: Union[str, Assigner, None] = None, ledger: bool = False,
-                 masked: str = "raise"):
+                 masked: str = "raise", episode_ids=None):
         """masked: what a masked destination in `actions` does. "raise" (default): ValueError
         naming the env, UAV, task slot and the allowed destinations. "local": the choice is
         replaced by 0 (local, always allowed) and counted per (env, UAV) in `masked_replaced`
-        (empty task slots included: they allow only 0). The PettingZoo wrapper uses "local"."""
+        (empty task slots included: they allow only 0). The PettingZoo wrapper uses "local".
+
+        episode_ids: which episode stream each env plays (default: env i plays stream i).
+        Episodes are drawn per (seed, stream, episode), so `np.tile(np.arange(16), C)` plays
+        the same 16 episodes C times side by side (e.g. C candidate rules compared on the same
+        episodes in one batch)."""
         if n_envs < 1:
             raise ValueError(f"n_envs: must be >= 1, got {n_envs}")
+        ids = np.arange(n_envs) if episode_ids is None else np.asarray(episode_ids, np.int64)
+        if ids.shape != (n_envs,) or (ids < 0).any():
+            raise ValueError(f"episode_ids: must be {n_envs} non-negative integers, got "
+                             f"shape {ids.shape}")
+        self.episode_ids = ids
         if masked not in ("raise", "local"):
             raise ValueError(f"masked: must be 'raise' or 'local', got {masked!r}")
         self.masked = masked
@@ -151,7 +161,7 @@ class BatchedEnv:
     def _start_episode(self) -> None:
         sc, E, U, M = self.scenario, self.n_envs, self.n_agents, self.n_areas
         self.episode += 1
-        self.tasks: TaskDraw = draw_tasks(sc, self.seed, np.arange(E), self.episode)
+        self.tasks: TaskDraw = draw_tasks(sc, self.seed, self.episode_ids, self.episode)
         C = self.tasks.size_bits.shape[2]
         if self.keep_ledger:                              # per-task outcome, for ledger()
             self.status = np.zeros((E, M, C), np.int8)

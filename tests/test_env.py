@@ -316,6 +316,19 @@ def test_episode_does_not_depend_on_batch_size(params):
     pd.testing.assert_frame_equal(la, lb[lb.env == 0].reset_index(drop=True))
 
 
+def test_episode_ids_replay_the_same_episodes_side_by_side(params):
+    sc = with_overrides(params, SMALL).scenario
+    local = lambda s, r: np.zeros(s.active.shape, int)
+    a = BatchedEnv(sc, n_envs=2, seed=7)
+    b = BatchedEnv(sc, n_envs=4, seed=7, episode_ids=[0, 1, 0, 1])
+    run_episode(a, local), run_episode(b, local)
+    ma, mb = a.metrics().drop(columns="env"), b.metrics().drop(columns="env")
+    pd.testing.assert_frame_equal(ma, mb.iloc[:2].reset_index(drop=True))
+    pd.testing.assert_frame_equal(ma, mb.iloc[2:].reset_index(drop=True))
+    with pytest.raises(ValueError, match="episode_ids"):
+        BatchedEnv(sc, n_envs=2, seed=7, episode_ids=[0])
+
+
 def test_metrics_accumulate_without_ledger(params):
     sc = with_overrides(params, SMALL).scenario
     on, off = BatchedEnv(sc, 2, seed=1, ledger=True), BatchedEnv(sc, 2, seed=1, ledger=False)
