@@ -231,6 +231,10 @@ class Training(Strict):
     # nodes admit them), seeing per destination what the slot's earlier admissions left there.
     decision: Literal["slot", "task"] = "slot"
     substep_gamma: float = Field(default=1.0, ge=0, le=1)   # discount between one slot's decisions
+    # What a per-task decision sees (model.md §10): paper = the raw quantities of Eq. 36 (rates,
+    # distances, queues, CPU speeds, the task); derived = what the env's completion and
+    # admission formulas say each destination would give (upload at the share, slack, ...).
+    observation: Literal["paper", "derived"] = "derived"
     checkpoint_every_updates: int = Field(ge=1)
     eval_every_updates: int = Field(default=0, ge=0)   # validation curve every N updates; 0: none
     torch_threads: int = Field(ge=1)

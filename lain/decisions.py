@@ -8,17 +8,33 @@ admitted earlier in the slot left there (the node's compute queue, the uploads s
 band, whether the task would still be admitted). `SlotDecisions` keeps that admission state
 with the env's own formulas, so what it says would be admitted is what the env admits.
 
-`decision_layout` names the parts of one decision's observation; `SlotDecisions.observe(j)`
-builds them for sub-step j, `admit(j, choices)` applies the choices in UAV order, and
-`state(obs)` is the critic's view of the sub-step.
+Two observations of the same decision (training.observation; model.md §10):
+- `derived` (`decision_layout`, `DEST_FEATURES`, `SlotDecisions.observe(j)`): per destination
+  what the env's own completion and admission formulas say the task would meet there (its
+  upload time at the share it would get, the slack left, whether it would be admitted, the
+  energy of the choice). What a user's own rule reads (`decide_slot`), and the input of the
+  `obs-rule` yardstick: a fixed rule on it already scores what a learner scores.
+- `paper` (`paper_layout`, `PAPER_DEST_FEATURES`, `SlotDecisions.observe_paper(j)`): the raw
+  quantities of Eq. 36 and Sec. III ("channel conditions, queue states, and computational
+  resource availability"): per destination the link's rate alone on its band, the distance to
+  it, its compute queue W and the uploads the slot admitted there so far, its CPU speed and
+  kind; the task's size and time to deadline; the UAV's position and its area's waiting tasks.
+  Nothing the env computes with its completion or admission formulas: a network can compute
+  the greedy's quantities from these, and has to learn to.
+
+`SlotDecisions.observe(j)` / `observe_paper(j)` build sub-step j's observation, `admit(j,
+choices)` applies the choices in UAV order, and `state(obs)` is the critic's view of the
+sub-step (under either observation).
 """
 from __future__ import annotations
 
 import numpy as np
 
-from lain.env import SIZE_REF, BatchedEnv, _layout
+from lain.env import RATE_REF, SIZE_REF, BatchedEnv, _layout
 
-__all__ = ["DEST_FEATURES", "decision_layout", "decision_dims", "SlotDecisions", "decide_slot"]
+__all__ = ["DEST_FEATURES", "PAPER_DEST_FEATURES", "OBSERVATIONS", "decision_layout",
+           "paper_layout", "paper_state_layout", "layout_of", "decision_dims", "SlotDecisions",
+           "decide_slot"]
 
 # Per destination: usable; upload time at the share it would get, queue wait, compute time
 # (all / tau); slack left at that completion / tau; would be admitted now; energy (J); the
@@ -26,6 +42,14 @@ __all__ = ["DEST_FEATURES", "decision_layout", "decision_dims", "SlotDecisions",
 DEST_FEATURES = ("usable", "upload", "wait", "compute", "slack", "admissible", "energy",
                  "is_local", "is_uav", "is_tbs", "is_abs")
 CLIP = 10.0          # the time features are capped at 10 slots (a queue that long is full)
+# The paper's observation, per destination: usable (in range); the link's rate alone on its band
+# B log2(1 + SNR) / RATE_REF (0 for local); the 3-D distance to it / region; its compute queue W
+# / tau (capped at CLIP) and the uploads admitted there this slot / k_pull, both counting the
+# slot's earlier admissions; its CPU speed / CPU_REF; its kind.
+PAPER_DEST_FEATURES = ("usable", "rate", "distance", "queue", "uploads", "cpu",
+                       "is_local", "is_uav", "is_tbs", "is_abs")
+CPU_REF = 1.0e9      # CPU speeds read in GHz (2, 3 and 4 in the default scenario)
+OBSERVATIONS = ("derived", "paper")
 
 
 def decision_layout(n_dest: int, n_agents: int) -> dict[str, slice]:
@@ -37,9 +61,43 @@ def decision_layout(n_dest: int, n_agents: int) -> dict[str, slice]:
                     ("uav_tasks", 1), ("time", 1), ("agent", n_agents)])
 
 
-def decision_dims(env: BatchedEnv) -> tuple[int, int]:
-    """(obs_dim, state_dim) of one decision of `env`'s scenario (`observe`, `state`)."""
-    obs_dim = decision_layout(env.n_dest, env.n_agents)["agent"].stop
+def paper_layout(n_dest: int, n_agents: int) -> dict[str, slice]:
+    """One decision's paper observation: the destinations' raw rows (n_dest x
+    PAPER_DEST_FEATURES, row by row), the task (present, size / SIZE_REF, time to deadline /
+    (tau x max relative deadline)), the UAV's position (x, y) / region, its area's valid waiting
+    tasks / k_pull, the sub-step (j / k_pull), this UAV's tasks this slot / k_pull, t / T, and
+    the agent's one-hot id."""
+    return _layout([("dest", n_dest * len(PAPER_DEST_FEATURES)), ("task", 3), ("position", 2),
+                    ("area_waiting", 1), ("substep", 1), ("uav_tasks", 1), ("time", 1),
+                    ("agent", n_agents)])
+
+
+def paper_state_layout(n_nodes: int, n_dest: int, n_agents: int) -> dict[str, slice]:
+    """The critic's state under the paper observation, each raw quantity once: every node's
+    compute queue W / tau (capped at CLIP), uploads admitted this slot / k_pull and CPU speed /
+    CPU_REF; every (UAV, destination) link: usable, rate / RATE_REF, distance / region; every
+    UAV: its task now (present, size / SIZE_REF, time to deadline / (tau x max relative
+    deadline)), position (x, y) / region, its area's waiting tasks / k_pull, its tasks this
+    slot / k_pull; the sub-step j / k_pull and t / T."""
+    return _layout([("node_queue", n_nodes), ("node_uploads", n_nodes), ("node_cpu", n_nodes),
+                    ("links", n_agents * n_dest * 3), ("uavs", n_agents * 7), ("substep", 1),
+                    ("time", 1)])
+
+
+def layout_of(observation: str, n_dest: int, n_agents: int) -> dict[str, slice]:
+    """The layout of `observation` ('derived' | 'paper')."""
+    if observation not in OBSERVATIONS:
+        raise ValueError(f"observation: must be one of {OBSERVATIONS}, got {observation!r}")
+    return (decision_layout if observation == "derived" else paper_layout)(n_dest, n_agents)
+
+
+def decision_dims(env: BatchedEnv, observation: str = "derived") -> tuple[int, int]:
+    """(obs_dim, state_dim) of one decision of `env`'s scenario under `observation`: the
+    critic's state is, derived, every agent's observation, then every node's W / tau and
+    admitted uploads / k_pull (`SlotDecisions.state`); paper, `paper_state_layout`."""
+    obs_dim = layout_of(observation, env.n_dest, env.n_agents)["agent"].stop
+    if observation == "paper":
+        return obs_dim, paper_state_layout(env.n_nodes, env.n_dest, env.n_agents)["time"].stop
     return obs_dim, env.n_agents * obs_dim + 2 * env.n_nodes
 
 
@@ -58,6 +116,7 @@ class SlotDecisions:
         se = np.take_along_axis(v.se, self.node, axis=2)
         self.rate = sc.channel.bandwidth_hz * se                          # bit/s, whole band
         self.hz, self.kappa = w.node_hz[self.node], w.node_kappa[self.node]
+        self.env_node_hz = w.node_hz                                       # (N,)
         self.cycles_per_bit, self.p_tx = sc.task.cycles_per_bit, sc.channel.tx_power_w
         # Per (env, node): compute queue W (slot start + admitted compute), admitted uploads,
         # and the cap on their number (least (D - t0 - W_i - s_i) / u_i over admitted uploads).
@@ -66,6 +125,7 @@ class SlotDecisions:
         self.cap = np.full((E, env.n_nodes), np.inf)
         self.n_substeps = max(1, int(v.active.sum(axis=2).max()))
         self.layout = decision_layout(D, U)
+        self.paper_layout = paper_layout(D, U)
         kind = np.zeros((U, D, 4), np.float32)
         kind[:, 0, 0] = 1.0
         kind[:, 1:U, 1] = 1.0
@@ -73,6 +133,9 @@ class SlotDecisions:
         kind[:, U + sc.n_tbs:, 3] = 1.0
         self.kind = kind
         self.slack_norm = sc.slot_s * sc.task.deadline_slots_max
+        self.region, self.cpu = sc.region_m, self.hz / CPU_REF
+        self.rate_obs = np.where(self.remote, self.rate / RATE_REF, 0.0)
+        self.dist = _node_distances(env)                                   # (E, U, D) m
         self.time = env.t / sc.slots
         self.uav_tasks = v.active.sum(axis=2) / K                          # (E, U)
         self.eye = np.eye(U, dtype=np.float32)
@@ -114,22 +177,75 @@ class SlotDecisions:
         f *= active[..., None, None]
         obs = np.zeros((E, U, L["agent"].stop), np.float32)
         obs[..., L["dest"]] = f.reshape(E, U, -1)
-        slack = np.where(active, dl[..., 0] - self.t0, 0.0) / self.slack_norm
-        obs[..., L["task"]] = np.stack([active, bits[..., 0] / SIZE_REF, slack], -1)
+        self._common(obs, L, j, active)
+        return obs, self._allowed(active), active
+
+    def observe_paper(self, j: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Sub-step j under the paper observation (`paper_layout`): (obs, allowed, active) as
+        `observe`. The queue and upload columns count the slot's earlier admissions."""
+        v, L = self.view, self.paper_layout
+        E, U, D = self.E, self.U, self.D
+        active = v.active[:, :, j]
+        work, n_up = (x[self._e3, self.node] for x in (self.work, self.n_up))
+        f = np.empty((E, U, D, len(PAPER_DEST_FEATURES)), np.float32)
+        f[..., 0] = v.avail
+        f[..., 1] = self.rate_obs
+        f[..., 2] = self.dist / self.region
+        f[..., 3] = np.minimum(work / self.tau, CLIP)
+        f[..., 4] = n_up / self.K
+        f[..., 5] = self.cpu
+        f[..., 6:] = self.kind
+        f *= active[..., None, None]
+        obs = np.zeros((E, U, L["agent"].stop), np.float32)
+        obs[..., L["dest"]] = f.reshape(E, U, -1)
+        self._common(obs, L, j, active)
+        obs[..., L["position"]] = v.pos / self.region
+        obs[..., L["area_waiting"]] = v.area_waiting[..., None] / self.K
+        return obs, self._allowed(active), active
+
+    def _common(self, obs: np.ndarray, L: dict, j: int, active: np.ndarray) -> None:
+        """The parts both observations share: the task, the sub-step, the UAV's tasks this
+        slot, t / T and the agent's id."""
+        v = self.view
+        bits, dl = v.bits[:, :, j], v.deadline_s[:, :, j]
+        slack = np.where(active, dl - self.t0, 0.0) / self.slack_norm
+        obs[..., L["task"]] = np.stack([active, bits / SIZE_REF, slack], -1)
         obs[..., L["substep"]] = j / self.K
         obs[..., L["uav_tasks"]] = self.uav_tasks[..., None]
         obs[..., L["time"]] = self.time
         obs[..., L["agent"]] = self.eye
-        allowed = (v.avail & active[..., None]).copy()
+
+    def _allowed(self, active: np.ndarray) -> np.ndarray:
+        allowed = (self.view.avail & active[..., None]).copy()
         allowed[..., 0] = True                              # local: always (inactive: only it)
-        return obs, allowed, active
+        return allowed
 
     def state(self, obs: np.ndarray) -> np.ndarray:
-        """The critic's view of a sub-step: every agent's decision observation, every node's
-        queue W / tau and admitted uploads / k_pull."""
+        """The critic's view of a sub-step under the derived observation: every agent's
+        decision observation, every node's queue W / tau and admitted uploads / k_pull."""
         E = self.E
         return np.concatenate([obs.reshape(E, -1), np.minimum(self.work / self.tau, CLIP),
                                self.n_up / self.K], axis=1).astype(np.float32)
+
+    def state_paper(self, j: int) -> np.ndarray:
+        """The critic's view of sub-step j under the paper observation (`paper_state_layout`):
+        the raw quantities once each, not every agent's copy of them (E, state_dim)."""
+        v, E, U, K, N = self.view, self.E, self.U, self.K, self.work.shape[1]
+        L = paper_state_layout(N, self.D, U)
+        active = v.active[:, :, j]
+        out = np.zeros((E, L["time"].stop), np.float32)
+        out[:, L["node_queue"]] = np.minimum(self.work / self.tau, CLIP)
+        out[:, L["node_uploads"]] = self.n_up / K
+        out[:, L["node_cpu"]] = self.env_node_hz / CPU_REF
+        links = np.stack([v.avail, self.rate_obs, self.dist / self.region], -1)
+        out[:, L["links"]] = links.reshape(E, -1)
+        slack = np.where(active, v.deadline_s[:, :, j] - self.t0, 0.0) / self.slack_norm
+        uav = np.stack([active, v.bits[:, :, j] / SIZE_REF, slack, v.pos[..., 0] / self.region,
+                        v.pos[..., 1] / self.region, v.area_waiting / K, self.uav_tasks], -1)
+        out[:, L["uavs"]] = uav.reshape(E, -1)
+        out[:, L["substep"]] = j / K
+        out[:, L["time"]] = self.time
+        return out
 
     def admit(self, j: int, choices: np.ndarray) -> np.ndarray:
         """Apply sub-step j's choices (E, U) in UAV order with the env's admission rule; returns
@@ -168,14 +284,34 @@ class SlotDecisions:
         return admitted
 
 
-def decide_slot(env: BatchedEnv, choose) -> np.ndarray:
+def decide_slot(env: BatchedEnv | SlotDecisions, choose, observation: str = "derived"
+                ) -> np.ndarray:
     """A slot's actions (E, U, k_pull) decided in sub-steps: `choose(j, obs, allowed, active,
-    decisions)` returns sub-step j's destinations (E, U)."""
-    d = SlotDecisions(env)
+    decisions)` returns sub-step j's destinations (E, U); `obs` is the `observation` ('derived',
+    the default, or 'paper'). `env`: the env at a Step, or the slot's SlotDecisions already
+    made (unused)."""
+    d = env if isinstance(env, SlotDecisions) else SlotDecisions(env)
+    layout_of(observation, d.D, d.U)                        # an unknown name stops here
+    observe = d.observe if observation == "derived" else d.observe_paper
     out = np.zeros((d.E, d.U, d.K), np.int64)
     for j in range(d.n_substeps):
-        obs, allowed, active = d.observe(j)
+        obs, allowed, active = observe(j)
         c = np.where(active, choose(j, obs, allowed, active, d), 0)
         d.admit(j, c)
         out[:, :, j] = c
     return out
+
+
+def _node_distances(env: BatchedEnv) -> np.ndarray:
+    """(E, U, D) 3-D distance from each UAV to the node of each of its destinations (0 for
+    local): the other UAVs fly at the same altitude, the stations at their own heights."""
+    w, sc = env.world, env.scenario
+    pos = env.pos
+    U = env.n_agents
+    d_uu = np.sqrt(((pos[:, :, None] - pos[:, None]) ** 2).sum(axis=-1))
+    st = w.station_xyz
+    hor2 = ((pos[:, :, None] - st[None, None, :, :2]) ** 2).sum(axis=-1)
+    d_st = np.sqrt(hor2 + (st[None, None, :, 2] - sc.uav_altitude_m) ** 2)
+    to_node = np.concatenate([d_uu, d_st], axis=2)                          # (E, U, N)
+    node = np.broadcast_to(w.dest_node, (env.n_envs, U, env.n_dest))
+    return np.take_along_axis(to_node, node, axis=2)

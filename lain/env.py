@@ -65,6 +65,7 @@ class SlotView:
     node_hz: np.ndarray      # (N,)
     node_kappa: np.ndarray   # (N,)
     pos: np.ndarray          # (E, U, 2)
+    area_waiting: np.ndarray  # (E, U) valid tasks left in the UAV's area queue after the pull
 
 
 def _layout(widths) -> dict[str, slice]:
@@ -464,7 +465,8 @@ class BatchedEnv:
                         bits=bits.reshape(E, U, K), deadline_s=dl.reshape(E, U, K),
                         se=self._se, work_s=self.work, avail=self._avail,
                         dest_node=self.world.dest_node, node_hz=self.world.node_hz,
-                        node_kappa=self.world.node_kappa, pos=self.pos)
+                        node_kappa=self.world.node_kappa, pos=self.pos,
+                        area_waiting=np.take_along_axis(self._queue_len, self.target, axis=1))
 
     def _waiting(self):
         """Every area queue's index range now and which tasks in it are valid (not expired).

@@ -324,19 +324,21 @@ def log_prob_and_entropy(logits: Tensor, allowed: Tensor, actions: Tensor,
 
 
 def sample_actions(logits: Tensor, allowed: Tensor, generator: torch.Generator | None,
-                   deterministic: bool = False) -> Tensor:
+                   deterministic: bool = False, uniform: Tensor | None = None) -> Tensor:
     """(B, K) destinations drawn from the masked categoricals (or their modes).
 
     Inverse-CDF sampling: one uniform per slot (Gumbel-max would need one per destination); the
     first destination whose cumulative weight exceeds u * total. A masked destination adds 0
-    to the cumulative sum, so it can never be the first to exceed it."""
+    to the cumulative sum, so it can never be the first to exceed it. `uniform` (B, K): the
+    draws to use (default: drawn here from `generator`)."""
     allowed = allowed.bool()
     if deterministic:
         # max().indices: an order of magnitude faster than argmax() over a middle axis on CPU
         return torch.where(allowed, logits, float("-inf")).max(1).indices
     cum = (logits.clamp(-LOGIT_BOUND, LOGIT_BOUND).exp() * allowed).cumsum(1)   # (B, D, K)
     total = cum[:, -1]
-    u = torch.rand(total.shape, generator=generator).to(logits.device)
+    u = (torch.rand(total.shape, generator=generator) if uniform is None
+         else uniform.reshape(total.shape)).to(logits.device)
     # strictly below the total even where u * total rounds up to it
     thr = torch.minimum(u * total, torch.nextafter(total, torch.zeros_like(total)))
     return (cum <= thr.unsqueeze(1)).sum(1)
@@ -450,23 +452,28 @@ class StackedActors:
 
 @torch.no_grad()
 def act_all(actors, obs: Tensor, allowed: Tensor, generator: torch.Generator | None,
-            deterministic: bool = False) -> tuple[Tensor, Tensor]:
+            deterministic: bool = False, noise: Tensor | None = None,
+            uniform: Tensor | None = None) -> tuple[Tensor, Tensor]:
     """Every agent's own actor on its own observation (`actors`: the actors, or a
     StackedActors snapshot of them, which saves rebuilding it on every call).
 
     obs (E, U, obs_dim), allowed (E, U, n_dest, k_pull) -> actions (E, U, k_pull) and the noise
     they were drawn with (E, U, noise_dim). Deterministic: argmax under the mask and, for the
     diffusion actor, the prior's mode z_K = 0 as the latent. Random draws come from `generator`
-    on the CPU, so a run is reproducible whatever the device.
+    on the CPU, so a run is reproducible whatever the device; or pass them: `noise` (E, U,
+    noise_dim) and `uniform` (E, U, k_pull) (the per-task decisions draw a slot's at once,
+    lain.marl.fast.slot_draws).
     """
     stacked = actors if isinstance(actors, StackedActors) else StackedActors(actors)
     E, U = obs.shape[:2]
-    noise = torch.zeros(E, U, stacked.noise_dim)
-    if stacked.noise_dim and not deterministic:
-        noise = torch.randn(E, U, stacked.noise_dim, generator=generator)
+    if noise is None:
+        noise = torch.zeros(E, U, stacked.noise_dim)
+        if stacked.noise_dim and not deterministic:
+            noise = torch.randn(E, U, stacked.noise_dim, generator=generator)
     device = stacked.device
     noise, obs, allowed = noise.to(device), obs.to(device), allowed.to(device)
     logits = stacked.logits(obs, noise)                          # (E, U, D, K)
     flat = lambda x: x.reshape(E * U, *x.shape[2:])              # noqa: E731
-    actions = sample_actions(flat(logits), flat(allowed), generator, deterministic)
+    actions = sample_actions(flat(logits), flat(allowed), generator, deterministic,
+                             None if uniform is None else flat(uniform))
     return actions.view(E, U, -1), noise

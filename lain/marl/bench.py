@@ -48,8 +48,7 @@ def bench_one(method: str, params, updates: int = 2, seed: int = 0) -> dict:
             "decisions_per_s": t["decisions"] / wall,
             "rollout_s_per_update": t["rollout_s"] / updates,
             "env_s_per_update": t["env_s"] / updates,
-            "bookkeeping_s_per_update": t["track_s"] / updates,
-            "policy_s_per_update": (t["rollout_s"] - t["env_s"] - t["track_s"]) / updates,
+            "decide_s_per_update": t["decide_s"] / updates,
             "update_s_per_update": t["update_s"] / updates,
             "env_steps_per_cpu_s": steps / (t["rollout_cpu_s"] + t["update_cpu_s"]),
             "env_steps_per_update": runner.steps_per_update}

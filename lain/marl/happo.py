@@ -20,8 +20,9 @@ import torch
 from torch import Tensor, nn
 
 from lain.config import Training
-from lain.decisions import decision_layout
-from lain.marl.actors import StackedActors, act_all, make_actor, slot_log_prob_and_entropy
+from lain.decisions import layout_of
+from lain.marl.acting import Acting
+from lain.marl.actors import act_all, make_actor, slot_log_prob_and_entropy
 from lain.marl.buffer import Rollout, gae
 from lain.marl.critic import ValueNorm, VCritic, value_loss
 from lain.marl.flat import FlatParams
@@ -46,6 +47,7 @@ class Sizes:
     actor_head: str = "per_slot"     # training.actor_head (defaults: checkpoints made before it)
     n_areas: int = 0                 # locates the task-slot features in the observation
     decision: str = "slot"           # training.decision: slot (k_pull heads) | task (one per task)
+    observation: str = "derived"     # training.observation (decision task): derived | paper
 
     @property
     def decisions_per_step(self) -> int:
@@ -56,7 +58,7 @@ class Sizes:
         """Where the destinations' rows sit in a task decision's observation (DestHead)."""
         if self.decision != "task":
             return None
-        return decision_layout(self.n_dest, self.n_agents)["dest"]
+        return layout_of(self.observation, self.n_dest, self.n_agents)["dest"]
 
     def slots(self) -> tuple[slice, ...] | None:
         """Where the shared head reads each slot's task (present, size, slack); None for the
@@ -150,8 +152,9 @@ class HAPPO:
                            for f in self.actor_flat]
         self.critic_opt = torch.optim.Adam([self.critic_flat.param], lr=cfg.critic_lr, eps=1e-5)
         self.trace: list | None = None   # tests: set to [] to record (agent, factor it was given)
-        self._acting: StackedActors | None = None   # the actors batched for acting, rebuilt
-                                                    # after every change of their weights
+        self._acting = None          # the actors' snapshot for acting (Acting), made again
+                                     # after every change of their weights
+        self.fast_acting = True      # tests: False plays the torch reference path
 
     @property
     def noise_dim(self) -> int:
@@ -160,12 +163,13 @@ class HAPPO:
     # --- acting ------------------------------------------------------------------------------
     def act(self, obs: Tensor, allowed: Tensor, generator: torch.Generator | None,
             deterministic: bool = False) -> tuple[Tensor, Tensor]:
-        return act_all(self.acting(), obs, allowed, generator, deterministic)
+        return act_all(self.acting().stacked, obs, allowed, generator, deterministic)
 
-    def acting(self) -> StackedActors:
-        """The actors batched for acting, as they are now (rebuilt after an update)."""
+    def acting(self) -> Acting:
+        """The actors' weights for acting, as they are now (a new snapshot after an update;
+        `fast_acting` False: the torch reference path)."""
         if self._acting is None:
-            self._acting = StackedActors(self.actors)
+            self._acting = Acting(self.actors, fast=self.fast_acting)
         return self._acting
 
     @torch.no_grad()

@@ -14,7 +14,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from lain.decisions import decide_slot, decision_dims
+from lain.decisions import decision_dims
+from lain.marl.acting import Acting, decide_tasks
 from lain.marl.actors import StackedActors, act_all
 from lain.marl.checkpoint import CheckpointError, read_checkpoint
 from lain.marl.happo import Sizes
@@ -26,7 +27,7 @@ class LearnedOffloader:
     def __init__(self, sizes: Sizes, actors: nn.ModuleList, deterministic: bool = True,
                  seed: int = 0, source: str = "checkpoint"):
         self.sizes, self.actors, self.deterministic = sizes, actors.eval(), deterministic
-        self.acting = StackedActors(self.actors)          # the weights stay fixed from here
+        self.acting = Acting(self.actors)                 # the weights stay fixed from here
         self.generator = torch.Generator().manual_seed(seed)
         self.source = source
 
@@ -35,7 +36,7 @@ class LearnedOffloader:
                                "k_pull": self.sizes.k_pull, "n_dest": self.sizes.n_dest}
         got = {k: int(getattr(env, k)) for k in want}
         if s.decision == "task":                    # a decision's observation, not the slot's
-            got["obs_dim"] = decision_dims(env)[0]
+            got["obs_dim"] = decision_dims(env, s.observation)[0]
         if got != want:
             diff = ", ".join(f"{k} {want[k]} (trained) vs {got[k]} (this env)"
                              for k in want if want[k] != got[k])
@@ -44,7 +45,7 @@ class LearnedOffloader:
 
     def __call__(self, env, step) -> np.ndarray:
         self.check(env)
-        return policy_actions(self.acting, self.sizes.decision, env, step, self.generator,
+        return policy_actions(self.acting, self.sizes, env, step, self.generator,
                               self.deterministic)
 
 
@@ -57,18 +58,13 @@ def step_actions(acting: StackedActors, step, generator: torch.Generator | None,
     return act_all(acting, obs, allowed, generator, deterministic)[0].cpu().numpy()
 
 
-def policy_actions(acting: StackedActors, decision: str, env, step,
+def policy_actions(acting: Acting, sizes: Sizes, env, step,
                    generator: torch.Generator | None, deterministic: bool) -> np.ndarray:
     """The slot's destinations (n_envs, U, k_pull) under either decision design: here, in
     training's validation and in evaluation alike."""
-    if decision == "slot":
-        return step_actions(acting, step, generator, deterministic)
-
-    def choose(j, obs, allowed, active, decisions):
-        obs_t = torch.from_numpy(obs)
-        allowed_t = torch.from_numpy(allowed).unsqueeze(-1)            # (E, U, D, 1)
-        return act_all(acting, obs_t, allowed_t, generator, deterministic)[0][..., 0].cpu().numpy()
-    return decide_slot(env, choose)
+    if sizes.decision == "slot":
+        return step_actions(acting.stacked, step, generator, deterministic)
+    return decide_tasks(acting, sizes.observation, env, generator, deterministic)["slot"]
 
 
 def load_policy(checkpoint_path: str | Path, device: str = "cpu", deterministic: bool = True,

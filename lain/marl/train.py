@@ -27,7 +27,8 @@ import torch
 from tqdm.auto import tqdm
 
 from lain.config import Params, Scenario
-from lain.decisions import decide_slot, decision_dims
+from lain.decisions import decision_dims
+from lain.marl.acting import decide_tasks
 from lain.marl.buffer import Rollout
 from lain.marl.checkpoint import CheckpointError, read_checkpoint, save_checkpoint
 from lain.marl.happo import HAPPO, Sizes
@@ -156,11 +157,12 @@ class Runner:
         e = self._env
         obs_dim, state_dim = e.obs_dim, e.state_dim
         if cfg.decision == "task":
-            obs_dim, state_dim = decision_dims(e)
+            obs_dim, state_dim = decision_dims(e, cfg.observation)
         self.sizes = Sizes(method, e.n_agents, obs_dim, state_dim, e.k_pull, e.n_dest,
                            cfg.hidden, cfg.activation, cfg.latent_dim, cfg.diffusion_steps,
                            cfg.actor_head, getattr(e, "n_areas", 0),   # only the shared
-                           cfg.decision)                               # head needs n_areas
+                           cfg.decision,                               # head needs n_areas
+                           cfg.observation if cfg.decision == "task" else "derived")
         # Network initialisation from the run's seed, without touching the process's RNG: every
         # later draw uses the run's own generators below, so nothing global is read or changed.
         with torch.random.fork_rng(devices=[]):
@@ -216,57 +218,45 @@ class Runner:
         return ro, metrics
 
     def _collect_tasks(self) -> tuple[Rollout, pd.DataFrame]:
-        """One episode of every env, each slot's tasks decided in sub-steps (lain.decisions):
-        one rollout step per sub-step, rewarded with the mean over agents of the reward of the
-        task each decided (Eq. 38, per task; known once the env has admitted the slot)."""
+        """One episode of every env, each slot's tasks decided in sub-steps (lain.decisions,
+        the compiled fast path lain.marl.fast): one rollout step per sub-step, rewarded with
+        the mean over agents of the reward of the task each decided (Eq. 38, per task; known
+        once the env has admitted the slot)."""
         t0, c0 = time.perf_counter(), time.process_time()
+        clock = time.perf_counter
         env = self._env_for(self.update_idx)
         T, E = self.params.scenario.slots, self.cfg.n_envs
-        rows: dict[str, list] = defaultdict(list)
-        env_s = policy_s = decide_s = 0.0
-        clock = time.perf_counter
-
-        def choose(j, obs, allowed, active, decisions):
-            nonlocal policy_s
-            rows["state"].append(torch.from_numpy(decisions.state(obs)))
-            t1 = clock()
-            obs_t, allowed_t = torch.from_numpy(obs), torch.from_numpy(allowed)[..., None]
-            a, noise = self.algo.act(obs_t, allowed_t, self.gen)
-            choice = np.where(active, a[..., 0].cpu().numpy(), 0)
-            policy_s += clock() - t1
-            rows["obs"].append(obs_t)
-            rows["allowed"].append(allowed_t)
-            rows["active"].append(torch.from_numpy(active)[..., None])
-            rows["actions"].append(torch.from_numpy(choice)[..., None])
-            rows["noise"].append(noise.cpu())
-            return choice
-
-        step = env.reset()
+        acting, observation = self.algo.acting(), self.cfg.observation
+        slots: list[dict] = []
+        env_s = 0.0
+        env.reset()
         for t in range(T):
-            t1, n_before = clock(), len(rows["obs"])
-            actions = decide_slot(env, choose)
-            decide_s += clock() - t1
-            n_sub = len(rows["obs"]) - n_before
-            rows["slot_end"] += [False] * (n_sub - 1) + [True]
+            out = decide_tasks(acting, observation, env, self.gen, deterministic=False)
             t1 = clock()
-            step = env.step(actions)
+            step = env.step(out["slot"])
             env_s += clock() - t1
-            per_task = torch.from_numpy(step.task_reward[:, :, :n_sub]).mean(1)       # (E, J)
-            rows["rewards"] += list(per_task.T)
-            last = torch.from_numpy(np.asarray(step.done, dtype=bool))
-            rows["dones"] += [torch.zeros(E, dtype=torch.bool)] * (n_sub - 1) + [last]
+            J = out["actions"].shape[0]
+            out["rewards"] = step.task_reward[:, :, :J].mean(axis=1).T            # (J, E)
+            out["dones"] = np.zeros((J, E), bool)
+            out["dones"][-1] = step.done
+            out["slot_end"] = np.arange(J) == J - 1
+            slots.append(out)
+        cat = {k: torch.from_numpy(np.concatenate([o[k] for o in slots]))
+               for k in ("obs", "state", "allowed", "active", "actions", "noise", "rewards",
+                         "dones", "slot_end")}
         # V of every sub-step in one pass (the critic does not act); the episode has ended
         # (every env at once), so the bootstrap row is never used
-        state = torch.stack(rows["state"])
-        values = torch.cat([self.algo.values(state.flatten(0, 1)).cpu().view(-1, E),
+        values = torch.cat([self.algo.values(cat["state"].flatten(0, 1)).cpu().view(-1, E),
                             torch.zeros(1, E)])
-        ro = Rollout(**{k: torch.stack(rows[k]) for k in ("obs", "allowed", "active", "actions",
-                                                          "noise", "rewards", "dones")},
-                     state=state, values=values, slot_end=torch.tensor(rows["slot_end"]))
+        ro = Rollout(obs=cat["obs"], state=cat["state"], allowed=cat["allowed"][..., None],
+                     active=cat["active"][..., None], actions=cat["actions"][..., None],
+                     noise=cat["noise"], values=values, rewards=cat["rewards"],
+                     dones=cat["dones"], slot_end=cat["slot_end"])
+        rollout_s = time.perf_counter() - t0
         self.timing["env_s"] += env_s
-        self.timing["track_s"] += decide_s - policy_s     # SlotDecisions' bookkeeping
+        self.timing["decide_s"] += rollout_s - env_s       # the sub-step loop: obs, actors, admission
         self.timing["decisions"] += float(ro.active.sum())
-        self.timing["rollout_s"] += time.perf_counter() - t0
+        self.timing["rollout_s"] += rollout_s
         self.timing["rollout_cpu_s"] += time.process_time() - c0
         return ro, env.metrics()
 
@@ -288,8 +278,8 @@ class Runner:
             ev, sc = self.params.evaluation, self.params.scenario
             self._val_env = BatchedEnv(sc, ev.episodes, ev.validation_seed, assigner=sc.assigner)
 
-        acting, decision = self.algo.acting(), self.sizes.decision
-        m = run(self._val_env, lambda env, step: policy_actions(acting, decision, env, step,
+        acting, sizes = self.algo.acting(), self.sizes
+        m = run(self._val_env, lambda env, step: policy_actions(acting, sizes, env, step,
                                                                 None, True))
         self.timing["validate_s"] += time.perf_counter() - t0
         return {VALIDATION_PREFIX + k: float(m[k].mean()) for k in CURVE_METRICS}

@@ -1,0 +1,499 @@
+"""The rollout's fast path: one slot's per-task decisions in one compiled call (numba).
+
+A slot is decided in ~30 sub-steps (lain.decisions), each a few tiny decisions: the sub-step's
+observation, every agent's actor on it, a draw, and the admission of the choices. In numpy and
+torch a sub-step costs ~100 calls of a few microseconds each, per-call overhead rather than
+arithmetic (one decision of HAPPO's actor is ~40k multiply-adds). `decide_slot_fast` runs the
+whole slot as one compiled loop over sub-steps: the cost left is the arithmetic.
+
+It computes what the reference path computes (lain.decisions.SlotDecisions, the torch actors
+batched by lain.marl.actors.StackedActors, lain.marl.actors.sample_actions), formula for
+formula, from the same per-slot draws (`slot_draws`): the observation and the critic's state bit
+for bit (the same float64 expressions rounded to float32 once), the actors' logits up to float32
+rounding (another summation order), so the actions agree except where a draw falls within
+rounding of a category boundary. tests/test_fast.py checks both.
+
+Only the per-task decision with a DestHead actor (training.decision: task) has a fast path.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+import torch
+from numba import njit
+
+from lain.decisions import (CLIP, CPU_REF, OBSERVATIONS, SlotDecisions, layout_of,
+                            paper_state_layout)
+from lain.env import SIZE_REF
+from lain.marl.actors import ACTIVATIONS, LOGIT_BOUND, DiffusionActor
+
+__all__ = ["PackedActors", "pack_actors", "slot_draws", "decide_slot_fast"]
+
+ACT_CODE = {name: i for i, name in enumerate(ACTIVATIONS)}   # tanh relu sigmoid selu leaky_relu
+
+
+class PackedActors(NamedTuple):
+    """Every agent's actor as float32 numpy arrays stacked over agents (leading axis U); a
+    Linear's weight is stored transposed (in, out). The MLP actor leaves the diffusion arrays
+    empty. A snapshot: pack again after the weights change."""
+    act: int
+    diffusion: bool
+    ln0_w: np.ndarray; ln0_b: np.ndarray              # body / encoder phi: LayerNorm(obs)  # noqa: E702
+    w1: np.ndarray; b1: np.ndarray; ln1_w: np.ndarray; ln1_b: np.ndarray                    # noqa: E702
+    w2: np.ndarray; b2: np.ndarray; ln2_w: np.ndarray; ln2_b: np.ndarray                    # noqa: E702
+    d_cond: np.ndarray                                # (U, H, H) phi's term of D_theta
+    time_h: np.ndarray                                # (U, K, H) its time terms + d_z's bias
+    d_z: np.ndarray; d_h: np.ndarray; d_hb: np.ndarray                                     # noqa: E702
+    d_out: np.ndarray; d_outb: np.ndarray                                                  # noqa: E702
+    ddim_a: np.ndarray; ddim_b: np.ndarray            # (K,) DDIM step i: z' = a_i z + b_i z0
+    dec_w: np.ndarray; dec_b: np.ndarray              # psi: latent -> features
+    h_w: np.ndarray; h_b: np.ndarray                  # DestHead: features -> (W,)
+    f_w: np.ndarray                                   # (U, F, W) destination row -> (W,)
+    o_w: np.ndarray; o_b: np.ndarray                  # (U, W), (U,) -> one logit
+
+
+def _t(x: torch.Tensor) -> np.ndarray:
+    return np.array(x.detach().cpu().numpy(), dtype=np.float32, order="C")   # 0-d stays 0-d
+
+
+def _stack(actors, get) -> np.ndarray:
+    return np.ascontiguousarray(np.stack([_t(get(a)) for a in actors]))
+
+
+@torch.no_grad()
+def pack_actors(actors) -> PackedActors:
+    """The actors (a ModuleList of MLPActor or DiffusionActor with a DestHead) as arrays."""
+    actors = list(actors)
+    first = actors[0]
+    if not hasattr(first, "obs_head") or not hasattr(first.obs_head, "dest"):
+        raise ValueError("pack_actors: the fast path needs actors with a DestHead "
+                         "(training.decision: task)")
+    diffusion = isinstance(first, DiffusionActor)
+    body = (lambda a: a.encoder) if diffusion else (lambda a: a.body)
+    lin = lambda m: m.weight.t()                                            # noqa: E731
+    act = next(k for k, v in ACTIVATIONS.items() if isinstance(first.obs_head.act, v))
+    empty3, empty2, empty1 = (np.zeros((len(actors),) + (0,) * n, np.float32) for n in (2, 1, 0))
+    if diffusion:
+        dz_b = _stack(actors, lambda a: a.d_z.bias)
+        time_h = np.stack([_t(a.time_mlp(a.t_emb)) for a in actors]) + dz_b[:, None]
+        extra = dict(
+            d_cond=_stack(actors, lambda a: lin(a.d_cond)), time_h=np.ascontiguousarray(time_h),
+            d_z=_stack(actors, lambda a: lin(a.d_z)), d_h=_stack(actors, lambda a: lin(a.d_hidden)),
+            d_hb=_stack(actors, lambda a: a.d_hidden.bias),
+            d_out=_stack(actors, lambda a: lin(a.d_out)),
+            d_outb=_stack(actors, lambda a: a.d_out.bias),
+            ddim_a=np.array([a for a, _ in first.ddim], np.float32),
+            ddim_b=np.array([b for _, b in first.ddim], np.float32),
+            dec_w=_stack(actors, lambda a: lin(a.decoder[0])),
+            dec_b=_stack(actors, lambda a: a.decoder[0].bias))
+    else:
+        extra = dict(d_cond=empty3, time_h=empty3, d_z=empty3, d_h=empty3, d_hb=empty2,
+                     d_out=empty3, d_outb=empty2, ddim_a=np.zeros(0, np.float32),
+                     ddim_b=np.zeros(0, np.float32), dec_w=empty3, dec_b=empty2)
+    return PackedActors(
+        act=ACT_CODE[act], diffusion=diffusion,
+        ln0_w=_stack(actors, lambda a: body(a)[0].weight),
+        ln0_b=_stack(actors, lambda a: body(a)[0].bias),
+        w1=_stack(actors, lambda a: lin(body(a)[1])), b1=_stack(actors, lambda a: body(a)[1].bias),
+        ln1_w=_stack(actors, lambda a: body(a)[3].weight),
+        ln1_b=_stack(actors, lambda a: body(a)[3].bias),
+        w2=_stack(actors, lambda a: lin(body(a)[4])), b2=_stack(actors, lambda a: body(a)[4].bias),
+        ln2_w=_stack(actors, lambda a: body(a)[6].weight),
+        ln2_b=_stack(actors, lambda a: body(a)[6].bias),
+        h_w=_stack(actors, lambda a: lin(a.obs_head.h_in)),
+        h_b=_stack(actors, lambda a: a.obs_head.h_in.bias),
+        f_w=_stack(actors, lambda a: lin(a.obs_head.f_in)),
+        o_w=_stack(actors, lambda a: a.obs_head.out.weight[0]),
+        o_b=_stack(actors, lambda a: a.obs_head.out.bias[0]), **extra)
+
+
+def slot_draws(generator: torch.Generator | None, n_substeps: int, n_envs: int, n_agents: int,
+               noise_dim: int, deterministic: bool) -> tuple[np.ndarray, np.ndarray]:
+    """A slot's random numbers, drawn once at its start for every sub-step (the reference
+    path draws the same): the diffusion latents z_K ~ N(0, I) (J, E, U, noise_dim), then one
+    uniform per decision (J, E, U) for inverse-CDF sampling. Deterministic: z_K = 0, no
+    uniforms."""
+    shape = (n_substeps, n_envs, n_agents)
+    if deterministic:
+        return np.zeros(shape + (noise_dim,), np.float32), np.zeros(shape, np.float32)
+    noise = torch.randn(shape + (noise_dim,), generator=generator) if noise_dim else \
+        torch.zeros(shape + (0,))
+    return noise.numpy(), torch.rand(shape, generator=generator).numpy()
+
+
+# --- the compiled kernels ---------------------------------------------------------------------
+# The actors' arithmetic may be reassociated and vectorised (fastmath): it is compared with the
+# torch reference up to float32 rounding anyway. The observation and the admission are not
+# (plain IEEE arithmetic, the same expressions as lain.decisions): they must agree bit for bit.
+# error_model="numpy": a division by zero gives inf as in numpy, with no Python exception check
+# (which would stop the loops from vectorising).
+ACTOR = dict(cache=True, fastmath=True, error_model="numpy")
+EXACT = dict(cache=True, error_model="numpy")
+
+# tanh(x) = x P(x^2) / Q(x^2) on [-c, c], saturated outside (the rational approximation of
+# Eigen's float tanh): |error| < 4e-7 against the exact tanh, like torch's within float32
+# rounding, and vectorisable, where a call to libm's tanhf per element is not.
+_TANH_C = np.float32(7.99881172180175781)
+_P13, _P11, _P9, _P7, _P5, _P3, _P1 = (np.float32(c) for c in (
+    -2.76076847742355e-16, 2.00018790482477e-13, -8.60467152213735e-11, 5.12229709037114e-08,
+    1.48572235717979e-05, 6.37261928875436e-04, 4.89352455891786e-03))
+_Q6, _Q4, _Q2, _Q0 = (np.float32(c) for c in (
+    1.19825839466702e-06, 1.18534705686654e-04, 2.26843463243900e-03, 4.89352518554385e-03))
+_HALF, _ONE, _TWO = np.float32(0.5), np.float32(1.0), np.float32(2.0)
+_SELU_A, _SELU_S = np.float32(1.6732632423543772), np.float32(1.0507009873554805)
+
+
+@njit(**ACTOR)
+def _tanh(v):
+    v = min(max(v, -_TANH_C), _TANH_C)
+    v2 = v * v
+    p = ((((((_P13 * v2 + _P11) * v2 + _P9) * v2 + _P7) * v2 + _P5) * v2 + _P3) * v2 + _P1) * v
+    return p / (((_Q6 * v2 + _Q4) * v2 + _Q2) * v2 + _Q0)
+
+
+@njit(**ACTOR)
+def _activate(x, code):
+    """In place over a contiguous array, one of lain.marl.actors.ACTIVATIONS (torch's
+    definitions; sigmoid and SELU's exp through tanh: e^x = (1 + t) / (1 - t), t = tanh(x/2))."""
+    f = x.reshape(-1)
+    if code == 0:
+        for i in range(f.size):
+            f[i] = _tanh(f[i])
+    elif code == 1:
+        for i in range(f.size):
+            f[i] = max(f[i], np.float32(0.0))
+    elif code == 2:
+        for i in range(f.size):
+            f[i] = _HALF + _HALF * _tanh(_HALF * f[i])
+    elif code == 3:
+        for i in range(f.size):
+            v = f[i]
+            t = _tanh(_HALF * min(v, np.float32(0.0)))
+            f[i] = _SELU_S * (v if v > 0 else _SELU_A * (_TWO * t / (_ONE - t)))
+    else:
+        for i in range(f.size):
+            v = f[i]
+            f[i] = v if v >= 0 else np.float32(0.01) * v
+
+
+@njit(**ACTOR)
+def _dense(x, w, b, out):
+    """out = x @ w + b for rows x (M, n), w (n, m), by BLAS (the rows share each weight load;
+    even at these sizes BLAS beats a compiled loop)."""
+    np.dot(x, w, out)
+    for r in range(out.shape[0]):
+        for i in range(out.shape[1]):
+            out[r, i] += b[i]
+
+
+@njit(**ACTOR)
+def _layer_norm(x, w, b, eps=1e-5):
+    """In place, per row of x (M, n): torch's LayerNorm (biased variance)."""
+    n = x.shape[1]
+    for r in range(x.shape[0]):
+        row = x[r]
+        mean = 0.0
+        for v in row:
+            mean += v
+        mean /= n
+        var = 0.0
+        for v in row:
+            var += (v - mean) ** 2
+        rstd = 1.0 / np.sqrt(var / n + eps)
+        for i in range(n):
+            row[i] = np.float32((row[i] - mean) * rstd) * w[i] + b[i]
+
+
+@njit(**ACTOR)
+def _body(x, p, u, h1, h2):
+    """HARL's MLPBase (LayerNorm, [Linear, act, LayerNorm] x 2) of agent u on rows x (M, n),
+    normalised in place, -> h2 (M, H)."""
+    _layer_norm(x, p.ln0_w[u], p.ln0_b[u])
+    _dense(x, p.w1[u], p.b1[u], h1)
+    _activate(h1, p.act)
+    _layer_norm(h1, p.ln1_w[u], p.ln1_b[u])
+    _dense(h1, p.w2[u], p.b2[u], h2)
+    _activate(h2, p.act)
+    _layer_norm(h2, p.ln2_w[u], p.ln2_b[u])
+
+
+@njit(**EXACT)
+def _scratch(E, obs_dim, H, L, W, D, F):
+    """Work arrays for _logits, for up to E rows at once, allocated once per slot."""
+    f32 = np.float32
+    return (np.empty((E, obs_dim), f32), np.empty((E, H), f32), np.empty((E, H), f32),
+            np.empty((E, H), f32), np.empty((E, H), f32), np.empty((E, H), f32),
+            np.empty((E, H), f32), np.empty((E, L), f32), np.empty((E, L), f32),
+            np.empty((E, W), f32), np.empty((E * D, F), f32), np.empty((E * D, W), f32),
+            np.zeros(H, f32))
+
+
+@njit(**ACTOR)
+def _logits(M, p, u, n_dest, n_feat, scratch, logits):
+    """Agent u's logits (M, n_dest) of M decisions whose observations are the first M rows of
+    scratch[0] (and latents z_K the first M rows of scratch[7]): body (or encoder, the K-step
+    DDIM chain and the decoder), then the DestHead on each destination's row."""
+    xs, h1s, feats, conds, cts, hs, gs, zs, z0s, hhs, rows_, zds, zeros = scratch
+    x, h1, feat = xs[:M], h1s[:M], feats[:M]
+    for r in range(M):                   # the destinations' rows, before x is normalised
+        for d in range(n_dest):
+            rows_[r * n_dest + d] = x[r, d * n_feat:(d + 1) * n_feat]
+    _body(x, p, u, h1, feat)
+    if p.diffusion:
+        cond, ct, h, g, z, z0 = conds[:M], cts[:M], hs[:M], gs[:M], zs[:M], z0s[:M]
+        _dense(feat, p.d_cond[u], zeros, cond)
+        for i in range(p.time_h.shape[1] - 1, -1, -1):
+            for r in range(M):
+                for k in range(cond.shape[1]):
+                    ct[r, k] = cond[r, k] + p.time_h[u, i, k]
+            np.dot(z, p.d_z[u], h)
+            for r in range(M):
+                for k in range(h.shape[1]):
+                    h[r, k] += ct[r, k]
+            _activate(h, p.act)
+            _dense(h, p.d_h[u], p.d_hb[u], g)
+            _activate(g, p.act)
+            _dense(g, p.d_out[u], p.d_outb[u], z0)
+            if i > 0:
+                a, b = p.ddim_a[i], p.ddim_b[i]
+                for r in range(M):
+                    for k in range(z.shape[1]):
+                        z[r, k] = z[r, k] * a + z0[r, k] * b
+        _dense(z0, p.dec_w[u], p.dec_b[u], feat)
+        _activate(feat, p.act)
+    hh = hhs[:M]
+    _dense(feat, p.h_w[u], p.h_b[u], hh)
+    zd = zds[:M * n_dest]
+    _dense(rows_[:M * n_dest], p.f_w[u], zeros[:zd.shape[1]], zd)
+    for r in range(M):
+        for d in range(n_dest):
+            q = zd[r * n_dest + d]
+            for i in range(q.size):
+                q[i] += hh[r, i]
+            _activate(q, p.act)
+            acc = np.float32(0.0)
+            for i in range(q.size):
+                acc += q[i] * p.o_w[u, i]
+            logits[r, d] = acc + p.o_b[u]
+
+
+@njit(**EXACT)
+def _draw(logits, allowed, uniform, deterministic):
+    """lain.marl.actors.sample_actions for one decision: the masked argmax, or the first
+    destination whose cumulative weight (accumulated in float64, as torch's cumsum) exceeds
+    uniform x total."""
+    n = logits.size
+    if deterministic:
+        best, arg = -np.inf, 0
+        for d in range(n):
+            if allowed[d] and logits[d] > best:
+                best, arg = logits[d], d
+        return arg
+    cum = np.empty(n, np.float32)
+    acc = 0.0
+    for d in range(n):
+        z = min(max(logits[d], np.float32(-LOGIT_BOUND)), np.float32(LOGIT_BOUND))
+        acc += np.exp(z) if allowed[d] else np.float32(0.0)
+        cum[d] = acc
+    total = cum[n - 1]
+    thr = min(uniform * total, np.nextafter(total, np.float32(0.0)))
+    k = 0
+    for d in range(n):
+        k += cum[d] <= thr
+    return k
+
+
+@njit(**EXACT)
+def _observe(j, paper, active, bits, dl, node, remote, rate, hz, kappa, avail, work, n_up, cap,
+             kind, rate_obs, dist, pos, waiting, uav_tasks, sc, obs, allowed):
+    """Sub-step j's observation of every (env, UAV), as SlotDecisions.observe (derived) or
+    observe_paper, and its allowed destinations. sc = (t0, tau, cycles/bit, P_tx, slack
+    norm, t / T, k_pull, region)."""
+    t0, tau, cpb, p_tx, slack_norm, time, K, region = sc
+    E, U, D = rate.shape
+    F = kind.shape[2] + (7 if not paper else 6)
+    for e in range(E):
+        for u in range(U):
+            a = active[e, u, j]
+            o = obs[e, u]
+            o[:] = 0.0
+            b, dline = bits[e, u, j], dl[e, u, j]
+            for d in range(D):
+                allowed[e, u, d] = (avail[e, u, d] and a) or d == 0
+                if not a:
+                    continue
+                n = node[u, d]
+                r = o[d * F:(d + 1) * F]
+                r[0] = avail[e, u, d]
+                if paper:
+                    r[1] = rate_obs[e, u, d]
+                    r[2] = dist[e, u, d] / region
+                    r[3] = min(work[e, n] / tau, CLIP)
+                    r[4] = n_up[e, n] / K
+                    r[5] = hz[e, u, d] / CPU_REF
+                    r[6:] = kind[u, d]
+                else:
+                    serve = b * cpb / hz[e, u, d]
+                    up = b / rate[e, u, d] if remote[u, d] else 0.0
+                    n_new = n_up[e, n] + (1.0 if remote[u, d] else 0.0)
+                    tcp = ((work[e, n] + serve) + t0) + n_new * up
+                    r[1] = min(n_new * up / tau, CLIP)
+                    r[2] = min(work[e, n] / tau, CLIP)
+                    r[3] = min(serve / tau, CLIP)
+                    r[4] = min(max((dline - tcp) / tau, -CLIP), CLIP)
+                    r[5] = (tcp <= dline) and (n_new <= cap[e, n]) and avail[e, u, d]
+                    r[6] = kappa[e, u, d] * hz[e, u, d] ** 2 * b * cpb + p_tx * n_new * up
+                    r[7:] = kind[u, d]
+            c = D * F
+            o[c] = a
+            o[c + 1] = b / SIZE_REF
+            o[c + 2] = ((dline - t0) if a else 0.0) / slack_norm
+            c += 3
+            if paper:
+                o[c] = pos[e, u, 0] / region
+                o[c + 1] = pos[e, u, 1] / region
+                o[c + 2] = waiting[e, u] / K
+                c += 3
+            o[c] = j / K
+            o[c + 1] = uav_tasks[e, u]
+            o[c + 2] = time
+            o[c + 3 + u] = 1.0
+
+
+@njit(**EXACT)
+def _state_paper(j, active, bits, dl, work, n_up, node_hz, avail, rate_obs, dist, pos, waiting,
+                 uav_tasks, sc, out):
+    """SlotDecisions.state_paper: sub-step j's critic state of every env (E, state_dim)."""
+    t0, tau, _, _, slack_norm, time, K, region = sc
+    E, U, D = rate_obs.shape
+    N = work.shape[1]
+    for e in range(E):
+        s = out[e]
+        for n in range(N):
+            s[n] = min(work[e, n] / tau, CLIP)
+            s[N + n] = n_up[e, n] / K
+            s[2 * N + n] = node_hz[n] / CPU_REF
+        c = 3 * N
+        for u in range(U):
+            for d in range(D):
+                s[c] = avail[e, u, d]
+                s[c + 1] = rate_obs[e, u, d]
+                s[c + 2] = dist[e, u, d] / region
+                c += 3
+        for u in range(U):
+            a = active[e, u, j]
+            s[c] = a
+            s[c + 1] = bits[e, u, j] / SIZE_REF
+            s[c + 2] = ((dl[e, u, j] - t0) if a else 0.0) / slack_norm
+            s[c + 3] = pos[e, u, 0] / region
+            s[c + 4] = pos[e, u, 1] / region
+            s[c + 5] = waiting[e, u] / K
+            s[c + 6] = uav_tasks[e, u]
+            c += 7
+        s[c] = j / K
+        s[c + 1] = time
+
+
+@njit(**EXACT)
+def _admit(j, choices, active, bits, dl, node, remote, rate, hz, work, n_up, cap, t0, cpb):
+    """SlotDecisions.admit: sub-step j's choices (E, U) in UAV order, the env's rule."""
+    E, U = choices.shape
+    for e in range(E):
+        for u in range(U):
+            if not active[e, u, j]:
+                continue
+            c = choices[e, u]
+            n = node[u, c]
+            b, dline = bits[e, u, j], dl[e, u, j]
+            up = b / rate[e, u, c] if remote[u, c] else 0.0
+            w_after = work[e, n] + b * cpb / hz[e, u, c]
+            base = w_after + t0
+            n_new = n_up[e, n] + (1.0 if up > 0 else 0.0)
+            if base + n_new * up <= dline and n_new <= cap[e, n]:
+                if up > 0:
+                    cap[e, n] = min(cap[e, n], (dline - base) / up)
+                work[e, n] = w_after
+                n_up[e, n] = n_new
+
+
+@njit(**EXACT)
+def _slot(J, paper, active, bits, dl, node, remote, rate, hz, kappa, avail, work, n_up, cap,
+          kind, rate_obs, dist, pos, waiting, uav_tasks, node_hz, sc, p, noise, uniform,
+          deterministic, obs, state, allowed, act_j, actions, slot_actions):
+    """Every sub-step of one slot: observe, every agent's actor on its active rows, draw,
+    admit; writing what the rollout stores."""
+    E, U, D = rate.shape
+    obs_dim, N, K = obs.shape[3], work.shape[1], sc[6]
+    F = kind.shape[2] + (7 if not paper else 6)
+    scratch = _scratch(E, obs_dim, p.b1.shape[1], noise.shape[3], p.h_b.shape[1], D, F)
+    xs, zs = scratch[0], scratch[7]
+    logits = np.empty((E, D), np.float32)
+    envs = np.empty(E, np.int64)
+    choices = np.zeros((E, U), np.int64)
+    for j in range(J):
+        _observe(j, paper, active, bits, dl, node, remote, rate, hz, kappa, avail, work, n_up,
+                 cap, kind, rate_obs, dist, pos, waiting, uav_tasks, sc, obs[j], allowed[j])
+        if paper:
+            _state_paper(j, active, bits, dl, work, n_up, node_hz, avail, rate_obs, dist, pos,
+                         waiting, uav_tasks, sc, state[j])
+        else:
+            for e in range(E):
+                s = state[j, e]
+                for u in range(U):
+                    s[u * obs_dim:(u + 1) * obs_dim] = obs[j, e, u]
+                for n in range(N):
+                    s[U * obs_dim + n] = min(work[e, n] / sc[1], CLIP)
+                    s[U * obs_dim + N + n] = n_up[e, n] / K
+        choices[:] = 0
+        for u in range(U):
+            M = 0
+            for e in range(E):
+                act_j[j, e, u] = active[e, u, j]
+                if active[e, u, j]:
+                    envs[M] = e
+                    xs[M] = obs[j, e, u]
+                    zs[M] = noise[j, e, u]
+                    M += 1
+            if M == 0:
+                continue
+            _logits(M, p, u, D, F, scratch, logits)
+            for r in range(M):
+                e = envs[r]
+                choices[e, u] = _draw(logits[r], allowed[j, e, u], uniform[j, e, u],
+                                      deterministic)
+        for e in range(E):
+            for u in range(U):
+                actions[j, e, u] = choices[e, u]
+                slot_actions[e, u, j] = choices[e, u]
+        _admit(j, choices, active, bits, dl, node, remote, rate, hz, work, n_up, cap,
+               sc[0], sc[2])
+
+
+def decide_slot_fast(d: SlotDecisions, packed: PackedActors, observation: str,
+                     noise: np.ndarray, uniform: np.ndarray, deterministic: bool) -> dict:
+    """Every sub-step of the slot `d` was made for (SlotDecisions(env), right after the pull),
+    decided by the packed actors with the slot's draws (`slot_draws`). Returns the slot's
+    actions (E, U, k_pull) and, per sub-step, what the rollout stores: obs (J, E, U, obs_dim),
+    state (J, E, state_dim), allowed (J, E, U, D), active (J, E, U), actions (J, E, U)."""
+    if observation not in OBSERVATIONS:
+        raise ValueError(f"observation: must be one of {OBSERVATIONS}, got {observation!r}")
+    v, E, U, D, K, J = d.view, d.E, d.U, d.D, d.K, d.n_substeps
+    obs_dim = layout_of(observation, D, U)["agent"].stop
+    N = d.work.shape[1]
+    state_dim = (paper_state_layout(N, D, U)["time"].stop if observation == "paper"
+                 else U * obs_dim + 2 * N)
+    out = dict(obs=np.empty((J, E, U, obs_dim), np.float32),
+               state=np.empty((J, E, state_dim), np.float32),
+               allowed=np.empty((J, E, U, D), bool), active=np.empty((J, E, U), bool),
+               actions=np.empty((J, E, U), np.int64), slot=np.zeros((E, U, K), np.int64))
+    sc = (float(d.t0), float(d.tau), float(d.cycles_per_bit), float(d.p_tx),
+          float(d.slack_norm), float(d.time), float(K), float(d.region))
+    node = np.ascontiguousarray(d.node[0])
+    remote = np.ascontiguousarray(d.remote[0])
+    _slot(J, observation == "paper", v.active, v.bits, v.deadline_s, node, remote, d.rate,
+          d.hz, d.kappa, v.avail, d.work, d.n_up, d.cap, d.kind, d.rate_obs, d.dist,
+          np.ascontiguousarray(v.pos), v.area_waiting.astype(np.float64), d.uav_tasks,
+          d.env_node_hz, sc, packed, noise, uniform, deterministic, out["obs"], out["state"], out["allowed"],
+          out["active"], out["actions"], out["slot"])
+    return out

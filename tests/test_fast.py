@@ -1,0 +1,137 @@
+"""The rollout's fast path (lain.marl.fast) against the reference path (lain.decisions'
+SlotDecisions with the torch actors): the same observations, states, masks and draws bit for
+bit, the same actions, and logits equal up to float32 rounding."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from lain.config import load_params, with_overrides
+from lain.decisions import SlotDecisions
+from lain.marl.acting import Acting, decide_tasks
+from lain.marl.actors import ACTIVATIONS, StackedActors
+from lain.marl.fast import _activate, _tanh, pack_actors, slot_draws
+from lain.marl.train import Runner
+
+SMALL = {"scenario.n_uavs": 4, "scenario.slots": 12, "scenario.epoch_slots": 6,
+         "scenario.k_pull": 8, "training.n_envs": 2, "training.hidden": 32,
+         "training.latent_dim": 8, "training.decision": "task"}
+
+
+@pytest.fixture(scope="module")
+def params():
+    return load_params("params.yaml")
+
+
+def rollout(params, method, observation, fast, seed=3):
+    p = with_overrides(params, {**SMALL, "training.observation": observation})
+    runner = Runner(method, p, seed)
+    runner.algo.fast_acting = fast
+    return runner.collect()[0]
+
+
+@pytest.mark.parametrize("observation", ["derived", "paper"])
+@pytest.mark.parametrize("method", ["happo", "dhappo"])
+def test_a_rollout_is_the_reference_rollout(params, method, observation):
+    """One update's rollout, fast and reference, from the same seed: every stored array equal
+    (the observation and the critic's state bit for bit, the sampled actions identical)."""
+    ref, fast = (rollout(params, method, observation, f) for f in (False, True))
+    assert ref.active.any()
+    for name in ("obs", "state", "allowed", "active", "actions", "noise", "rewards", "dones",
+                 "slot_end", "values"):
+        a, b = getattr(ref, name), getattr(fast, name)
+        assert a.shape == b.shape, name
+        assert torch.equal(a, b), name
+
+
+@pytest.mark.parametrize("method", ["happo", "dhappo"])
+def test_deterministic_acting_is_the_reference_acting(params, method):
+    """Validation and evaluation play the argmax (z_K = 0): the fast and the reference path
+    decide the same slots, with trained-looking weights (scaled up so that logits differ)."""
+    p = with_overrides(params, {**SMALL, "training.observation": "paper"})
+    runner = Runner(method, p, 0)
+    with torch.no_grad():
+        for a in runner.algo.actors:
+            a.obs_head.out.weight.mul_(300.0)           # HARL's 0.01 gain: near-uniform at init
+    env = runner.make_env(0)
+    env.reset()
+    for _ in range(p.scenario.slots):
+        outs = [decide_tasks(Acting(runner.algo.actors, fast), "paper", env, None, True)
+                for fast in (False, True)]
+        np.testing.assert_array_equal(outs[0]["slot"], outs[1]["slot"])
+        np.testing.assert_array_equal(outs[0]["obs"], outs[1]["obs"])
+        env.step(outs[1]["slot"])
+
+
+@pytest.mark.parametrize("activation", list(ACTIVATIONS))
+@pytest.mark.parametrize("method", ["happo", "dhappo"])
+def test_logits_match_the_torch_actors(params, method, activation):
+    """The packed actors' logits (every agent, a few rows at once) against StackedActors on
+    random observations: equal up to float32 rounding (here 2e-5 of the logits' scale)."""
+    p = with_overrides(params, {**SMALL, "training.activation": activation})
+    runner = Runner(method, p, 1)
+    with torch.no_grad():
+        for a in runner.algo.actors:
+            a.obs_head.out.weight.mul_(100.0)
+    env = runner.make_env(0)
+    env.reset()
+    d = SlotDecisions(env)
+    noise, uniform = slot_draws(torch.Generator().manual_seed(0), d.n_substeps, d.E, d.U,
+                                runner.algo.noise_dim, False)
+    fast = decide_tasks(Acting(runner.algo.actors, True), "derived", env, None, True)
+    obs = torch.from_numpy(fast["obs"][0])
+    z = torch.zeros(d.E, d.U, runner.algo.noise_dim)
+    want = StackedActors(runner.algo.actors).logits(obs, z)[..., 0].numpy()       # (E, U, D)
+    from lain.marl.fast import _logits, _scratch
+    packed = pack_actors(runner.algo.actors)
+    D, F = d.D, (obs.shape[-1] - 3 - 3 - d.U) // d.D
+    got = np.empty_like(want)
+    for u in range(d.U):
+        scratch = _scratch(d.E, obs.shape[-1], p.training.hidden, runner.algo.noise_dim,
+                           runner.algo.actors[0].obs_head.WIDTH, D, F)
+        scratch[0][:] = fast["obs"][0][:, u]
+        scratch[7][:] = 0.0
+        logits = np.empty((d.E, D), np.float32)
+        _logits(d.E, packed, u, D, F, scratch, logits)
+        got[:, u] = logits
+    scale = np.abs(want).max()
+    assert scale > 0.1
+    np.testing.assert_allclose(got, want, atol=2e-5 * scale, rtol=0)
+
+
+def test_the_fast_tanh_is_tanh_within_float32_rounding():
+    x = np.linspace(-12.0, 12.0, 200_001).astype(np.float32)
+    exact = np.tanh(x.astype(np.float64))
+    got = np.array([_tanh(v) for v in x[::97]])
+    np.testing.assert_allclose(got, exact[::97], atol=4e-7, rtol=0)
+    y = x.copy()
+    _activate(y, list(ACTIVATIONS).index("tanh"))
+    np.testing.assert_allclose(y, exact, atol=4e-7, rtol=0)
+    assert _tanh(np.float32(30.0)) == pytest.approx(1.0, abs=1e-7)      # saturates
+
+
+@pytest.mark.parametrize("name", list(ACTIVATIONS))
+def test_every_activation_matches_torch(name):
+    x = np.linspace(-9.0, 9.0, 20_001).astype(np.float32)
+    want = ACTIVATIONS[name]()(torch.from_numpy(x)).numpy()
+    got = x.copy()
+    _activate(got, list(ACTIVATIONS).index(name))
+    np.testing.assert_allclose(got, want, atol=1e-6 * max(1.0, np.abs(want).max()), rtol=1e-6)
+
+
+def test_slot_draws_are_one_block_per_slot():
+    g1, g2 = torch.Generator().manual_seed(5), torch.Generator().manual_seed(5)
+    noise, u = slot_draws(g1, 4, 2, 3, 8, False)
+    assert noise.shape == (4, 2, 3, 8) and u.shape == (4, 2, 3)
+    np.testing.assert_array_equal(noise, torch.randn(4, 2, 3, 8, generator=g2).numpy())
+    np.testing.assert_array_equal(u, torch.rand(4, 2, 3, generator=g2).numpy())
+    z, v = slot_draws(None, 4, 2, 3, 8, True)
+    assert not z.any() and not v.any()
+
+
+def test_packing_needs_a_dest_head(params):
+    p = with_overrides(params, {**SMALL, "training.decision": "slot", "scenario.k_pull": 2})
+    runner = Runner("happo", p, 0)
+    with pytest.raises(ValueError, match="DestHead"):
+        pack_actors(runner.algo.actors)
