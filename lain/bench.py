@@ -111,11 +111,6 @@ def bench_auction(repeats: int = 15) -> dict:
     return {"bench": "auction", "machine": _machine(), "rows": rows}
 
 
-def bench_train(as_json: bool = False, overrides: dict | None = None) -> dict:
-    from lain.marl.bench import bench_train as run
-    return run(as_json, overrides=overrides)
-
-
 def _print(result: dict) -> None:
     print(f"# lain.bench {result['bench']}  ({result['machine']})")
     tables = {k: v for k, v in result.items()
@@ -165,7 +160,13 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="learn: seeds")
     ap.add_argument("--workers", type=int, default=2, help="learn: runs side by side")
     ap.add_argument("--method", action="append", choices=["happo", "dhappo"],
-                    help="learn: one learner (repeatable; default both)")
+                    help="train, learn: one learner (repeatable; default both)")
+    ap.add_argument("--reference", action="store_true",
+                    help="train: also time the reference path (torch actors, numpy decisions) "
+                         "alternating with the fast one, and print the speed-up")
+    ap.add_argument("--repeats", type=int, default=1,
+                    help="train: rows are the median of this many measurements")
+    ap.add_argument("--updates", type=int, default=2, help="train: timed updates per row")
     ap.add_argument("overrides", nargs="*", metavar="key=value",
                     help="train, learn: params.yaml overrides, e.g. training.minibatch_size=2048")
     args = ap.parse_intermixed_args(argv)       # key=value may come after the options
@@ -182,7 +183,10 @@ def main(argv=None) -> int:
     elif args.what == "auction":
         result = bench_auction()
     elif args.what == "train":
-        result = bench_train(args.json, overrides)
+        from lain.marl.bench import bench_train as run
+        result = run(args.json, methods=tuple(args.method or ("happo", "dhappo")),
+                     overrides=overrides, reference=args.reference, repeats=args.repeats,
+                     updates=args.updates)
     elif args.what == "learn":
         from lain.marl.learn_bench import bench_learn
         result = bench_learn(methods=tuple(args.method or ("happo", "dhappo")),

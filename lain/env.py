@@ -19,6 +19,7 @@ from typing import Union
 
 import numpy as np
 import pandas as pd
+from numba import njit
 
 from lain.assigners import Assigner, nearest_area, resolve_assigner
 from lain.channel import ground_gain, spectral_efficiency, station_gain
@@ -183,8 +184,6 @@ class BatchedEnv:
                                              "n_late", "n_rejected")}
         self._earlier = np.tril(np.ones((U, U), bool), k=-1)      # u' < u
         self._eye_m = np.eye(M, dtype=np.float32)
-        # Queue ids e * N + node sort with numpy's radix sort when they fit 16 bits.
-        self._key_dtype = np.uint16 if E * self.n_nodes <= np.iinfo(np.uint16).max else np.int64
         self.target = np.zeros((E, U), np.int64)
         self.target = self.assigner(self)
         self._pull()
@@ -243,15 +242,7 @@ class BatchedEnv:
         """(E, M, C) bool: no UAV was inside the task's area at any slot at which it could be
         pulled (from its arrival slot to the last slot that starts before its deadline)."""
         sc, tk = self.scenario, self.tasks
-        E, M = self.n_envs, self.n_areas
-        cs = np.zeros((E, sc.slots + 1, M), np.int64)
-        np.cumsum(self.inside_log, axis=1, out=cs[:, 1:])
-        first = np.minimum(tk.arrival_slot, sc.slots)
-        due = np.ceil(np.nan_to_num(tk.deadline_s, neginf=0.0) / sc.slot_s - 1e-9)
-        last = np.clip(due.astype(np.int64), first, sc.slots)    # exclusive end (padding: empty)
-        e = self._e[:, None, None]
-        m = np.arange(M)[None, :, None]
-        return cs[e, last, m] - cs[e, first, m] == 0
+        return _no_uav_in_window(tk.arrival_slot, tk.deadline_s, self.inside_log, sc.slot_s)
 
     # --- the slot -------------------------------------------------------------------------
     def step(self, actions) -> Step:
@@ -310,14 +301,11 @@ class BatchedEnv:
         # Upload time with the node's whole band; with n admitted uploads each takes n times it.
         full_up = np.where(node != u, bits / (sc.channel.bandwidth_hz * se), 0.0)
         t0 = self.t * sc.slot_s
-        # A node's queue takes the slot's tasks in (task slot, UAV index) order: every UAV's
-        # first task, then every UAV's second, ... (model.md §3). Two stable radix sorts.
-        by_turn = np.argsort(self._act_turn, kind="stable")
-        order = by_turn[np.argsort(key[by_turn].astype(self._key_dtype), kind="stable")]
         # Eq. 20: a node's queue is compute only; an admitted task adds its d c / f to W.
-        t_cp, ok, n_up, work = self._admit(key, full_up, serve, self._act_deadline, t0, order)
+        self.work = self.work.copy()
+        t_cp, ok, n_up = _admit(self._act_idx, E, U, self.k_pull, key, full_up, serve,
+                                self._act_deadline, t0, self.work.reshape(-1))
         upload = full_up * n_up[key]
-        self.work = work.reshape(E, N)
         # Energy of succeeded tasks only (late ones are dropped at dispatch and cost nothing).
         energy = np.where(ok, w.node_kappa[node] * w.node_hz[node] ** 2 * cycles
                           + sc.channel.tx_power_w * upload, 0.0)
@@ -347,76 +335,6 @@ class BatchedEnv:
                                           minlength=E)
         a["episode_reward"] += reward.mean(axis=1)
         return reward
-
-    def _admit(self, key, full_up, serve, deadline, t0, order):
-        """FIFO admission per node with bandwidth shares that agree with it (model.md §3, Eq. 19-20).
-
-        Tasks sent to one node in one slot queue in (task slot, UAV index) order (`order` sorts
-        them by queue, then by that turn) and are decided one at a time. With n uploads admitted at the
-        node, each has the share B / n, so task j's completion is
-            t_cp_j = t0 + n u_j + W_j + s_j        (Eq. 19; u_j = d_j / (B se_j), 0 if local)
-        with W_j the node's compute queue when its turn comes (Eq. 20: W at the slot start plus
-        the compute s_i = d_i c / f of the tasks admitted before it; uploads do not occupy the
-        CPU). Task j is admitted iff, counting it, it and every upload admitted before it still
-        meet their deadlines: t_cp_j <= D_j and n' u_i + (t0 + W_i + s_i) <= D_i for those i,
-        n' = n + [j uploads] (earlier tasks' W does not change, only their share shrinks).
-        So the admitted set is consistent with its shares: every admitted task meets its
-        deadline with the final n (each admission re-checked all earlier ones at that n, and
-        later local tasks leave n alone), and a rejected task could not join the admitted tasks
-        before it, at the share it would get, without one of them (or itself) missing its
-        deadline (the shares only shrink as n grows). A rejected task is `late`; its recorded
-        t_cp is the one it would have had. Queues are independent, so the loop runs over queue
-        positions (at most U * k_pull, usually a handful), vectorised over all (env, node)
-        queues, longest first. Returns (t_cp, admitted, n per queue, W per queue after the
-        admitted tasks' compute).
-        """
-        n = key.size
-        Q = self.n_envs * self.n_nodes
-        t_cp, ok = np.empty(n), np.zeros(n, bool)
-        if n == 0:
-            return t_cp, ok, np.zeros(Q), self.work.reshape(-1).copy()
-        skey = key[order]
-        counts = np.bincount(skey, minlength=Q)
-        rank = np.arange(n) - (np.cumsum(counts) - counts)[skey]
-        by_len = np.argsort((counts.max() - counts).astype(self._key_dtype), kind="stable")
-        row = np.empty(Q, np.int64)
-        row[by_len] = np.arange(Q)
-        depth = int(counts.max())
-        n_long = np.searchsorted(-counts[by_len], -np.arange(depth), side="left")
-        slot = row[skey] * depth + rank
-
-        def padded(x, fill):
-            out = np.full(Q * depth, fill)
-            out[slot] = x[order]
-            return out.reshape(Q, depth)
-
-        pad_up, pad_s, pad_dl = padded(full_up, 0.0), padded(serve, 0.0), padded(deadline, -np.inf)
-        pad_base = np.zeros((Q, depth))                 # t0 + W_j + s_j, without the upload
-        pad_tcp, pad_ok = np.empty((Q, depth)), np.zeros((Q, depth), bool)
-        work = self.work.reshape(-1)[by_len]            # W per queue, longest queue first
-        n_adm = np.zeros(Q)                             # admitted uploads so far
-        cap = np.full(Q, np.inf)                        # min over admitted uploads of slack / u
-        for p in range(depth):
-            q = n_long[p]                               # queues with more than p tasks
-            up, dl = pad_up[:q, p], pad_dl[:q, p]
-            w_after = work[:q] + pad_s[:q, p]             # W_j + s_j: the queue if admitted
-            base = w_after + t0
-            n_new = n_adm[:q] + (up > 0)
-            tcp = base + n_new * up
-            adm = (tcp <= dl) & (n_new <= cap[:q])
-            with np.errstate(divide="ignore", invalid="ignore"):
-                own_cap = np.where(up > 0, (dl - base) / up, np.inf)
-            np.copyto(cap[:q], np.minimum(cap[:q], own_cap), where=adm)
-            np.copyto(work[:q], w_after, where=adm)
-            np.copyto(n_adm[:q], n_new, where=adm)
-            pad_base[:q, p], pad_tcp[:q, p], pad_ok[:q, p] = base, tcp, adm
-        # Admitted tasks' final completion uses the final share count of their queue.
-        final = pad_base + n_adm[:, None] * pad_up
-        pad_tcp = np.where(pad_ok, final, pad_tcp)
-        t_cp[order], ok[order] = pad_tcp.reshape(-1)[slot], pad_ok.reshape(-1)[slot]
-        n_queue, w_queue = np.empty(Q), np.empty(Q)
-        n_queue[by_len], w_queue[by_len] = n_adm, work
-        return t_cp, ok, n_queue, w_queue
 
     def _advance(self) -> None:
         """Nodes work tau seconds; UAVs fly straight toward their area, then hover (model.md §8)."""
@@ -512,45 +430,23 @@ class BatchedEnv:
         Tasks in a queue's range whose deadline has passed are skipped (they expire). UAVs of
         one area take consecutive blocks of k_pull valid tasks in UAV index order.
         """
-        tk = self.tasks
+        tk, sc = self.tasks, self.scenario
         E, U, M, K = self.n_envs, self.n_agents, self.n_areas, self.k_pull
-        C = tk.size_bits.shape[2]
-        start, _, valid = self._waiting()
+        fi = tk.first_idx
+        lo = fi[:, :, max(self.t - sc.task.deadline_slots_max + 1, 0)]   # older ones expired
         inside = self.inside()
-        area = self.target
-        em_u = self._e[:, None] * M + area                                 # (E, U) queue id
-        # Place of each UAV among the UAVs inside the same area (u' < u).
-        same = (area[:, :, None] == area[:, None, :]) & inside[:, None, :]
-        q = (same & self._earlier).sum(axis=2)
-        demand = np.bincount(em_u[inside], minlength=E * M) * K
-        n_valid = valid.sum(axis=1)
-        cols = np.nonzero(valid)[1]                           # valid positions, row by row
-        offset = np.cumsum(n_valid) - n_valid
-        n_take = np.clip(np.where(inside, n_valid[em_u], 0) - q * K, 0, K)
-        # Head moves past the last task pulled from each area.
-        taken = np.minimum(demand, n_valid)
-        if cols.size:
-            last = cols[np.minimum(offset + np.maximum(taken, 1) - 1, cols.size - 1)]
-            self.head = np.where(taken > 0, start + last + 1,
-                                 self.head.reshape(-1)).reshape(E, M)
-        self._queue_len = (n_valid - taken).reshape(E, M).astype(float)   # valid tasks left
-        self.inside_log[:, self.t] = (demand // K).reshape(E, M)
-        active = np.arange(K) < n_take[..., None]                          # (E, U, K)
+        active = np.zeros((E, U, K), bool)
+        task = np.zeros((E, U, K), np.int64)
+        self._queue_len = np.zeros((E, M))
+        _pull_queues(np.maximum(self.head, lo), fi[:, :, self.t + 1], tk.deadline_s,
+                     self.t * sc.slot_s, self.target, inside, self.head, active, task,
+                     self._queue_len, self.inside_log[:, self.t])
         act_idx = np.flatnonzero(active)
         eu = act_idx // K
-        if act_idx.size:
-            em = em_u.reshape(-1)[eu]
-            col = cols[offset[em] + q.reshape(-1)[eu] * K + act_idx % K]
-            self._act_task = em * C + start[em] + col                    # flat (e, m, i)
-        else:
-            self._act_task = np.zeros(0, np.int64)
+        self._act_task = task.reshape(-1)[act_idx]                        # flat (e, m, i)
         self._active, self._act_idx = active, act_idx
         self._act_e, self._act_eu, self._act_u = act_idx // (U * K), eu, eu % U
-        # the turn of each pulled task in its node's queue: (task slot, UAV index)
-        self._act_turn = ((act_idx % K) * U + self._act_u).astype(
-            np.uint16 if U * K <= np.iinfo(np.uint16).max else np.int64)
         ti = self._act_task
-        sc = self.scenario
         self._act_bits = tk.size_bits.reshape(-1)[ti]
         self._act_deadline = tk.deadline_s.reshape(-1)[ti]
         self._act_arrival = tk.arrival_slot.reshape(-1)[ti] * sc.slot_s
@@ -664,3 +560,116 @@ class BatchedEnv:
             "status": np.array(STATUS)[self.status[e, m, i]],
             "unserved": self.unserved[e, m, i],
         })
+
+
+@njit(cache=True, error_model="numpy")
+def _admit(act_idx, E, U, K, key, full_up, serve, deadline, t0, work):
+    """FIFO admission per node with bandwidth shares that agree with it (model.md §3, Eq. 19-20).
+
+    The pulled tasks (1-D, in (env, UAV, task slot) order; act_idx their flat (e, u, j) index)
+    join their node's queue (`key`: env * N + node) in (task slot, UAV index) order: every UAV's
+    first task, then every UAV's second, ... With n uploads admitted at the node, each has the
+    share B / n, so task j's completion is
+        t_cp_j = t0 + n u_j + W_j + s_j        (Eq. 19; u_j = d_j / (B se_j), 0 if local)
+    with W_j the node's compute queue when its turn comes (Eq. 20: W at the slot start plus the
+    compute s_i = d_i c / f of the tasks admitted before it; uploads do not occupy the CPU).
+    Task j is admitted iff, counting it, it and every upload admitted before it still meet their
+    deadlines: t_cp_j <= D_j and n' u_i + (t0 + W_i + s_i) <= D_i for those i, n' = n + [j
+    uploads] (earlier tasks' W does not change, only their share shrinks); the second condition
+    is kept per queue as a cap on n, the least (D_i - t0 - W_i - s_i) / u_i over its admitted
+    uploads. So the admitted set is consistent with its shares: every admitted task meets its
+    deadline with the final n (each admission re-checked all earlier ones at that n, and later
+    local tasks leave n alone), and a rejected task could not join the admitted tasks before it,
+    at the share it would get, without one of them (or itself) missing its deadline (the shares
+    only shrink as n grows). A rejected task's recorded t_cp is the one it would have had.
+
+    Queues are independent, so one pass over the tasks in (env, task slot, UAV) order keeps each
+    queue's order. `work` (E * N) is updated in place with the admitted compute. Returns
+    (t_cp, admitted, admitted uploads per queue)."""
+    n = key.size
+    Q = work.size
+    t_cp, ok = np.empty(n), np.zeros(n, np.bool_)
+    n_adm = np.zeros(Q)
+    cap = np.full(Q, np.inf)
+    base = np.empty(n)
+    pos = np.full(E * U * K, -1, np.int64)              # (e, u, j) -> its place in the arrays
+    for i in range(n):
+        pos[act_idx[i]] = i
+    for e in range(E):
+        for j in range(K):
+            for u in range(U):
+                i = pos[(e * U + u) * K + j]
+                if i < 0:
+                    continue
+                q, up, dl = key[i], full_up[i], deadline[i]
+                w_after = work[q] + serve[i]
+                base[i] = w_after + t0
+                n_new = n_adm[q] + (1.0 if up > 0 else 0.0)
+                t_cp[i] = base[i] + n_new * up
+                if t_cp[i] <= dl and n_new <= cap[q]:
+                    if up > 0:
+                        cap[q] = min(cap[q], (dl - base[i]) / up)
+                    work[q] = w_after
+                    n_adm[q] = n_new
+                    ok[i] = True
+    for i in range(n):                  # the final share count of the admitted tasks' queue
+        if ok[i]:
+            t_cp[i] = base[i] + n_adm[key[i]] * full_up[i]
+    return t_cp, ok, n_adm
+
+
+@njit(cache=True, error_model="numpy")
+def _pull_queues(start, hi, deadline, now, target, inside, head, active, task, left,
+                 n_inside):
+    """BatchedEnv._pull per area queue: the valid tasks of [start, hi) (deadline after now),
+    oldest first, go to the UAVs inside the area in UAV order, k_pull each. Writes the pulled
+    tasks (active, flat task index (E, U, K)), the queue's new head (past the last task
+    pulled), its valid tasks left and the number of UAVs inside (E, M)."""
+    E, U, K = active.shape
+    M, C = deadline.shape[1], deadline.shape[2]
+    valid = np.empty(C, np.int64)
+    for e in range(E):
+        for m in range(M):
+            n = 0
+            for i in range(start[e, m], hi[e, m]):
+                if deadline[e, m, i] > now:
+                    valid[n] = i
+                    n += 1
+            taken = 0
+            uavs = 0
+            for u in range(U):
+                if not inside[e, u] or target[e, u] != m:
+                    continue
+                uavs += 1
+                for k in range(K):
+                    if taken == n:
+                        break
+                    active[e, u, k] = True
+                    task[e, u, k] = (e * M + m) * C + valid[taken]
+                    taken += 1
+            if taken > 0:
+                head[e, m] = valid[taken - 1] + 1
+            left[e, m] = n - taken
+            n_inside[e, m] = uavs
+
+
+@njit(cache=True, error_model="numpy")
+def _no_uav_in_window(arrival, deadline, inside_log, tau):
+    """(E, M, C): no UAV inside the task's area from its arrival slot to the last slot that
+    starts before its deadline (padding: arrival T, deadline -inf: an empty window)."""
+    E, M, C = arrival.shape
+    T = inside_log.shape[1]
+    cs = np.zeros((T + 1, M), np.int64)
+    out = np.zeros((E, M, C), np.bool_)
+    for e in range(E):
+        for t in range(T):
+            for m in range(M):
+                cs[t + 1, m] = cs[t, m] + inside_log[e, t, m]
+        for m in range(M):
+            for i in range(C):
+                first = min(arrival[e, m, i], T)
+                dl = deadline[e, m, i]
+                due = int(np.ceil((dl if np.isfinite(dl) else 0.0) / tau - 1e-9))
+                last = min(max(due, first), T)
+                out[e, m, i] = cs[last, m] == cs[first, m]
+    return out

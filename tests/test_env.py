@@ -6,7 +6,7 @@ from hypothesis import given, strategies as st
 
 from lain.channel import ground_gain, spectral_efficiency, dbm_to_w
 from lain.config import with_overrides
-from lain.env import OUTCOMES, BatchedEnv
+from lain.env import OUTCOMES, BatchedEnv, _admit
 
 SMALL = {"scenario.slots": 12, "scenario.epoch_slots": 5, "scenario.k_pull": 6}
 
@@ -178,28 +178,29 @@ def test_a_saturated_node_computes_nearly_all_the_time(params):
     assert np.mean(busy) >= 0.85
 
 
-@given(seed=st.integers(0, 10_000), n=st.integers(1, 40), n_queues=st.integers(1, 4),
+@given(seed=st.integers(0, 10_000), n=st.integers(1, 40), n_nodes=st.integers(1, 4),
        t0=st.sampled_from([0.0, 3.0]))
-def test_admission_agrees_with_the_shares(params, seed, n, n_queues, t0):
+def test_admission_agrees_with_the_shares(params, seed, n, n_nodes, t0):
     """On random slots: every admitted task meets its deadline at the final shares (B over the
-    uploads admitted at its node), W grows by the admitted tasks' compute only, and no rejected
-    task could join the tasks admitted before it, at the share it would then get, without it or
-    one of them missing its deadline."""
+    uploads admitted at its node), W grows by the admitted tasks' compute only, a node takes its
+    tasks in (task slot, UAV) order, and no rejected task could join the tasks admitted before
+    it, at the share it would then get, without it or one of them missing its deadline."""
     rng = np.random.default_rng(seed)
-    env = BatchedEnv(params.scenario, n_envs=2, seed=0)
-    env.reset()
-    env.work = rng.uniform(0, 1.5, env.work.shape) * (rng.random(env.work.shape) < 0.7)
-    key = rng.integers(0, n_queues, n) * 3 % (2 * env.n_nodes)
+    E, U, K, N = 2, 4, 12, 2 * n_nodes
+    act_idx = np.sort(rng.choice(E * U * K, size=n, replace=False))     # pulled (e, u, j)
+    e, u, j = np.unravel_index(act_idx, (E, U, K))
+    key = e * N + rng.integers(0, n_nodes, n) * 2                        # some queues unused
+    w0 = rng.uniform(0, 1.5, E * N) * (rng.random(E * N) < 0.7)
     up = np.where(rng.random(n) < 0.8, rng.uniform(0.001, 0.2, n), 0.0)   # 0: local task
     serve = rng.uniform(0.01, 0.3, n)
     dl = t0 + rng.uniform(0.05, 3.0, n)
-    order = np.argsort(key, kind="stable")
-    t_cp, ok, n_up, w_after = env._admit(key, up, serve, dl, t0, order)
-    w0 = env.work.reshape(-1)
+    w_after = w0.copy()
+    t_cp, ok, n_up = _admit(act_idx, E, U, K, key, up, serve, dl, t0, w_after)
     untouched = np.setdiff1d(np.arange(w0.size), key)
     np.testing.assert_array_equal(w_after[untouched], w0[untouched])   # no task: W unchanged
     for q in np.unique(key):
-        idx = order[key[order] == q]                     # this queue's tasks in FIFO order
+        idx = np.flatnonzero(key == q)
+        idx = idx[np.lexsort((u[idx], j[idx]))]          # this queue's FIFO: (task slot, UAV)
         adm = idx[ok[idx]]
         n_final = (up[adm] > 0).sum()
         assert n_up[q] == n_final
@@ -208,11 +209,11 @@ def test_admission_agrees_with_the_shares(params, seed, n, n_queues, t0):
         np.testing.assert_allclose(t_cp[adm], t0 + n_final * up[adm] + w + serve[adm])
         assert (t_cp[adm] <= dl[adm] + 1e-12).all()
         pos = {int(i): k for k, i in enumerate(idx)}     # place in the queue
-        for j in idx[~ok[idx]]:
-            group = np.array([i for i in adm if pos[int(i)] < pos[int(j)]] + [j])
-            n_j = n_final + (up[j] > 0)
+        for i in idx[~ok[idx]]:
+            group = np.array([a for a in adm if pos[int(a)] < pos[int(i)]] + [i])
+            n_i = n_final + (up[i] > 0)
             w_g = w0[q] + np.cumsum(serve[group]) - serve[group]
-            assert (t0 + n_j * up[group] + w_g + serve[group] > dl[group] + 1e-12).any()
+            assert (t0 + n_i * up[group] + w_g + serve[group] > dl[group] + 1e-12).any()
 
 
 @given(seed=st.integers(0, 10_000), n_uavs=st.integers(1, 12),

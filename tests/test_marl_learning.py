@@ -104,3 +104,19 @@ def test_learn_benchmark_reports_time_to_quality(tiny_params):
     import pandas as pd
     curve = pd.DataFrame({"env_steps": [10, 20, 30], "val_completion_ratio": [0.2, 0.6, 0.5]})
     assert steps_to(curve, 0.5) == 20 and np.isnan(steps_to(curve, 0.7))
+
+
+def test_train_benchmark_keeps_its_keys():
+    """`python -m lain.bench train --json` is read by outside checks: `rows` (one per method,
+    the fast path) keep their keys; the reference path and the speed-up come beside them."""
+    from lain.marl.bench import bench_train
+    out = bench_train(methods=("happo",), updates=1, reference=True,
+                      overrides={**SCENARIO, **TRAINING, "training.n_envs": 2})
+    assert [r["method"] for r in out["rows"]] == ["happo"]
+    for r in out["rows"] + out["reference_rows"]:
+        for k in ("method", "env_steps_per_s", "decisions_per_s", "rollout_s_per_update",
+                  "env_steps_per_update", "update_s_per_update"):
+            assert k in r
+        assert r["env_steps_per_update"] == 2 * 20 and r["decisions_per_s"] > 0
+    assert out["rows"][0]["path"] == "fast" and out["reference_rows"][0]["path"] == "reference"
+    assert out["speedup"][0]["rollout_per_env_step"] > 0

@@ -10,6 +10,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 import torch
+from numba import njit
 from torch import Tensor
 
 __all__ = ["Rollout", "gae"]
@@ -69,16 +70,29 @@ def gae(rewards: Tensor, values: Tensor, dones: Tensor, gamma: float | Tensor, l
     before the episode ends. gamma: one discount, or one per step (T,): from step t to t + 1.
     A done at step t is a true terminal (the state carries the time): nothing is bootstrapped
     across it, and the next row belongs to a new episode.
-    Returns (advantages, returns), each (T, E).
+    Returns (advantages, returns), each (T, E). The backward recursion runs compiled (a per-task
+    rollout has ~3,000 steps; a Python loop of tensor ops cost ~0.1 s of an update).
     """
     T = rewards.shape[0]
-    adv = torch.zeros_like(rewards)
-    last = torch.zeros_like(rewards[0])
-    per_step = torch.is_tensor(gamma)
-    for t in reversed(range(T)):
-        g = gamma[t] if per_step else gamma
-        live = 1.0 - dones[t].float()
-        delta = rewards[t] + g * values[t + 1] * live - values[t]
-        last = delta + g * lam * live * last
-        adv[t] = last
+    g = gamma.to(rewards.dtype) if torch.is_tensor(gamma) else torch.full((T,), gamma,
+                                                                         dtype=rewards.dtype)
+    np_ = lambda x: np.ascontiguousarray(x.detach().cpu().numpy())        # noqa: E731
+    adv = _gae(np_(rewards), np_(values.to(rewards.dtype)), np_(dones.bool()), np_(g),
+               np.float32(lam) if rewards.dtype == torch.float32 else float(lam))
+    adv = torch.from_numpy(adv).to(rewards.device)
     return adv, adv + values[:-1]
+
+
+@njit(cache=True, error_model="numpy")
+def _gae(rewards, values, dones, gamma, lam):
+    T, E = rewards.shape
+    adv = np.empty_like(rewards)
+    last = np.zeros(E, rewards.dtype)
+    for t in range(T - 1, -1, -1):
+        g = gamma[t]
+        for e in range(E):
+            live = rewards.dtype.type(0.0) if dones[t, e] else rewards.dtype.type(1.0)
+            delta = rewards[t, e] + g * values[t + 1, e] * live - values[t, e]
+            last[e] = delta + g * lam * live * last[e]
+            adv[t, e] = last[e]
+    return adv

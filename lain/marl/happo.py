@@ -126,12 +126,11 @@ class AgentBatch:
 
     @classmethod
     def of(cls, ro: Rollout, agent: int) -> "AgentBatch":
-        n = ro.rewards.numel()
-        flat = lambda x: x[:, :, agent].reshape(n, *x.shape[3:])   # noqa: E731
-        active = flat(ro.active)
+        active = ro.active[:, :, agent].reshape(-1, ro.active.shape[-1])
         idx = active.any(-1).nonzero().squeeze(-1)
-        return cls(idx, flat(ro.obs)[idx], flat(ro.allowed)[idx], active[idx].float(),
-                   flat(ro.actions)[idx], flat(ro.noise)[idx])
+        rows = lambda x: x.flatten(0, 1)[idx, agent]   # noqa: E731  one gather, no copy first
+        return cls(idx, rows(ro.obs), rows(ro.allowed), active[idx].float(), rows(ro.actions),
+                   rows(ro.noise))
 
     def __len__(self) -> int:
         return int(self.idx.numel())
