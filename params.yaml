@@ -90,6 +90,19 @@ baselines:                    # set once from the paper's wording (Sec. V), neve
                               # over the allowed remote destinations; p = the candidate with the best
                               # completion on the validation episodes of the same setting
     p_local: [0.0, 0.15, 0.3, 0.45, 0.6, 0.75, 0.9]
+  obs_rule:                   # yardstick, not a method (lain/obs_rule.py, model.md §11): per task the allowed
+                              # destination with the best linear score over the derived per-task features
+                              # (DEST_FEATURES); weights = the candidate with the best mean completion on the
+                              # validation episodes of the same setting, never the test episodes. The whole
+                              # search (103 candidates, 5 batches) measured 48 s at the default setting (16
+                              # episodes, 2 shared cores), run once per evaluate stage
+    random_candidates: 20     # random unit directions scored in one batch beside the 3 hand rules: at the
+                              # default setting the best start was one of them (0.888 vs 0.883, validation)
+    rounds: 4                 # coordinate refinement around the best, 20 candidates a round (every weight but
+                              # `usable`'s, +-step): at the default setting rounds 1-2 gained 0.1 point, 3-4 none
+    step: 0.5                 # first step on unit-norm weights, large enough to change choices; halved after a
+                              # round that improves nothing
+    seed: 0                   # the random directions' seed (fixed: the search is deterministic)
 
 training:                     # HAPPO / D-HAPPO (model.md §10); HARL's HAPPO defaults where the paper is silent
   decision: task              # model.md §10: task = one decision per task, in sub-steps (every UAV's

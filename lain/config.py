@@ -196,9 +196,18 @@ class RandomMixP(Strict):
         return v
 
 
+class ObsRuleSearch(Strict):
+    """obs-rule's weight search on the validation episodes (lain.obs_rule.best_obs_rule)."""
+    random_candidates: int = Field(ge=0)   # random unit directions scored beside the hand rules
+    rounds: int = Field(ge=0)              # coordinate-refinement rounds around the best
+    step: float = Field(gt=0)              # first refinement step on unit-norm weights
+    seed: int = Field(ge=0)                # the random directions' seed
+
+
 class Baselines(Strict):
     mu_so: MuSo
     random_mix: RandomMixP
+    obs_rule: ObsRuleSearch
 
 
 class Training(Strict):
