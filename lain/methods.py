@@ -19,6 +19,7 @@ from typing import Callable, Optional
 
 from lain import baselines as bl
 from lain.config import Params
+from lain.obs_rule import ObsRule, best_obs_rule
 
 __all__ = ["Method", "METHODS", "register", "get", "make_method", "names", "figure_methods"]
 
@@ -114,6 +115,10 @@ for _m in (
     Method("random-mix", "sanity", "random mixture (state-blind yardstick)", "tab:gray", None,
            ":", "vcg", lambda params, seed: bl.RandomMix(bl.best_mix_p(params)[0], seed),
            in_figures=True),
+    # weights chosen on the validation episodes of the setting (lain.obs_rule, model.md §11).
+    Method("obs-rule", "sanity", "best fixed rule on the derived features (yardstick)",
+           "darkslategray", None, ":", "vcg",
+           lambda params, seed: ObsRule(best_obs_rule(params)[0]), in_figures=True),
     Method("vcg+lb-rbo", "baseline", "VCG + LB-RBO offloading", "tab:olive", "P", "-", "vcg",
            _fixed(bl.lb_rbo_offloader)),
     Method("all-local", "sanity", "all local", "tab:cyan", "1", "-", "vcg",
