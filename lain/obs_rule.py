@@ -17,8 +17,9 @@ import numpy as np
 import pandas as pd
 
 from lain.config import Params
-from lain.decisions import DEST_FEATURES, decide_slot, decision_layout
+from lain.decisions import DEST_FEATURES, SlotDecisions, decision_layout
 from lain.env import BatchedEnv, Step, run
+from lain.decision_kernels import decide_slot_rule
 
 __all__ = ["ObsRule", "HAND_RULES", "hand_weights", "normalise", "score_candidates",
            "best_obs_rule"]
@@ -80,17 +81,22 @@ class ObsRule:
         return np.repeat(w, n_envs // len(w), axis=0)
 
     def choose(self, j, obs, allowed, active, decisions=None) -> np.ndarray:
-        """One sub-step's destinations (E, U) from its observation (lain.decisions)."""
+        """One sub-step's destinations (E, U) from its observation (lain.decisions): the
+        reference of the compiled rule the offloader plays (lain.decision_kernels.decide_slot_rule)."""
         E, U, D = allowed.shape
         rows = obs[..., decision_layout(D, U)["dest"]].reshape(E, U, D, F).astype(np.float64)
         w = self.per_env(E)[:, None, None, :]
-        # an elementwise product summed over the last axis: the same sums for one env whatever
-        # the batch, so candidates scored side by side choose as they would alone
-        score = np.where(allowed, (rows * w).sum(axis=-1), -np.inf)
+        # summed feature by feature, in order: the same sums for one env whatever the batch
+        # (candidates scored side by side choose as they would alone), and the compiled rule's
+        score = rows[..., 0] * w[..., 0]
+        for f in range(1, F):
+            score = score + rows[..., f] * w[..., f]
+        score = np.where(allowed, score, -np.inf)
         return np.where(active, score.argmax(axis=-1), 0)
 
     def __call__(self, env: BatchedEnv, step: Step) -> np.ndarray:
-        return decide_slot(env, self.choose)
+        d = SlotDecisions(env)
+        return decide_slot_rule(d, self.per_env(d.E))
 
 
 def score_candidates(params: Params, weights, episodes: int, seed: int) -> np.ndarray:

@@ -135,3 +135,24 @@ def test_packing_needs_a_dest_head(params):
     runner = Runner("happo", p, 0)
     with pytest.raises(ValueError, match="DestHead"):
         pack_actors(runner.algo.actors)
+
+
+def test_the_compiled_linear_rule_is_its_reference(params):
+    """obs-rule's offloader (lain.decision_kernels.decide_slot_rule) against its numpy
+    reference (lain.decisions.decide_slot with ObsRule.choose), per env weights: the same
+    actions at every slot of an episode."""
+    from lain.decisions import decide_slot
+    from lain.env import BatchedEnv
+    from lain.obs_rule import ObsRule
+    p = with_overrides(params, SMALL)
+    rng = np.random.default_rng(0)
+    rule = ObsRule(rng.standard_normal((2, 11)))
+    env = BatchedEnv(p.scenario, n_envs=4, seed=2)
+    step = env.reset()
+    n_active = 0
+    for _ in range(p.scenario.slots):
+        fast = rule(env, step)
+        np.testing.assert_array_equal(fast, decide_slot(env, rule.choose))
+        n_active += int(step.active.sum())
+        step = env.step(fast)
+    assert n_active > 0

@@ -23,9 +23,8 @@ import numpy as np
 import torch
 from numba import njit
 
-from lain.decisions import (CLIP, CPU_REF, OBSERVATIONS, SlotDecisions, layout_of,
-                            paper_state_layout)
-from lain.env import SIZE_REF
+from lain.decision_kernels import EXACT, admit, observe, scalars, state_paper
+from lain.decisions import CLIP, OBSERVATIONS, SlotDecisions, layout_of, paper_state_layout
 from lain.marl.actors import ACTIVATIONS, LOGIT_BOUND, DiffusionActor
 
 __all__ = ["PackedActors", "pack_actors", "slot_draws", "decide_slot_fast"]
@@ -124,12 +123,10 @@ def slot_draws(generator: torch.Generator | None, n_substeps: int, n_envs: int, 
 
 # --- the compiled kernels ---------------------------------------------------------------------
 # The actors' arithmetic may be reassociated and vectorised (fastmath): it is compared with the
-# torch reference up to float32 rounding anyway. The observation and the admission are not
-# (plain IEEE arithmetic, the same expressions as lain.decisions): they must agree bit for bit.
-# error_model="numpy": a division by zero gives inf as in numpy, with no Python exception check
-# (which would stop the loops from vectorising).
+# torch reference up to float32 rounding anyway. The observation, the state, the draw and the
+# admission are not (lain.decision_kernels' EXACT: plain IEEE arithmetic, the same expressions
+# as lain.decisions): they must agree bit for bit.
 ACTOR = dict(cache=True, fastmath=True, error_model="numpy")
-EXACT = dict(cache=True, error_model="numpy")
 
 # tanh(x) = x P(x^2) / Q(x^2) on [-c, c], saturated outside (the rational approximation of
 # Eigen's float tanh): |error| < 4e-7 against the exact tanh, like torch's within float32
@@ -305,119 +302,6 @@ def _draw(logits, allowed, uniform, deterministic):
 
 
 @njit(**EXACT)
-def _observe(j, paper, active, bits, dl, node, remote, rate, hz, kappa, avail, work, n_up, cap,
-             kind, rate_obs, dist, pos, waiting, uav_tasks, sc, obs, allowed):
-    """Sub-step j's observation of every (env, UAV), as SlotDecisions.observe (derived) or
-    observe_paper, and its allowed destinations. sc = (t0, tau, cycles/bit, P_tx, slack
-    norm, t / T, k_pull, region)."""
-    t0, tau, cpb, p_tx, slack_norm, time, K, region = sc
-    E, U, D = rate.shape
-    F = kind.shape[2] + (7 if not paper else 6)
-    for e in range(E):
-        for u in range(U):
-            a = active[e, u, j]
-            o = obs[e, u]
-            o[:] = 0.0
-            b, dline = bits[e, u, j], dl[e, u, j]
-            for d in range(D):
-                allowed[e, u, d] = (avail[e, u, d] and a) or d == 0
-                if not a:
-                    continue
-                n = node[u, d]
-                r = o[d * F:(d + 1) * F]
-                r[0] = avail[e, u, d]
-                if paper:
-                    r[1] = rate_obs[e, u, d]
-                    r[2] = dist[e, u, d] / region
-                    r[3] = min(work[e, n] / tau, CLIP)
-                    r[4] = n_up[e, n] / K
-                    r[5] = hz[e, u, d] / CPU_REF
-                    r[6:] = kind[u, d]
-                else:
-                    serve = b * cpb / hz[e, u, d]
-                    up = b / rate[e, u, d] if remote[u, d] else 0.0
-                    n_new = n_up[e, n] + (1.0 if remote[u, d] else 0.0)
-                    tcp = ((work[e, n] + serve) + t0) + n_new * up
-                    r[1] = min(n_new * up / tau, CLIP)
-                    r[2] = min(work[e, n] / tau, CLIP)
-                    r[3] = min(serve / tau, CLIP)
-                    r[4] = min(max((dline - tcp) / tau, -CLIP), CLIP)
-                    r[5] = (tcp <= dline) and (n_new <= cap[e, n]) and avail[e, u, d]
-                    r[6] = kappa[e, u, d] * hz[e, u, d] ** 2 * b * cpb + p_tx * n_new * up
-                    r[7:] = kind[u, d]
-            c = D * F
-            o[c] = a
-            o[c + 1] = b / SIZE_REF
-            o[c + 2] = ((dline - t0) if a else 0.0) / slack_norm
-            c += 3
-            if paper:
-                o[c] = pos[e, u, 0] / region
-                o[c + 1] = pos[e, u, 1] / region
-                o[c + 2] = waiting[e, u] / K
-                c += 3
-            o[c] = j / K
-            o[c + 1] = uav_tasks[e, u]
-            o[c + 2] = time
-            o[c + 3 + u] = 1.0
-
-
-@njit(**EXACT)
-def _state_paper(j, active, bits, dl, work, n_up, node_hz, avail, rate_obs, dist, pos, waiting,
-                 uav_tasks, sc, out):
-    """SlotDecisions.state_paper: sub-step j's critic state of every env (E, state_dim)."""
-    t0, tau, _, _, slack_norm, time, K, region = sc
-    E, U, D = rate_obs.shape
-    N = work.shape[1]
-    for e in range(E):
-        s = out[e]
-        for n in range(N):
-            s[n] = min(work[e, n] / tau, CLIP)
-            s[N + n] = n_up[e, n] / K
-            s[2 * N + n] = node_hz[n] / CPU_REF
-        c = 3 * N
-        for u in range(U):
-            for d in range(D):
-                s[c] = avail[e, u, d]
-                s[c + 1] = rate_obs[e, u, d]
-                s[c + 2] = dist[e, u, d] / region
-                c += 3
-        for u in range(U):
-            a = active[e, u, j]
-            s[c] = a
-            s[c + 1] = bits[e, u, j] / SIZE_REF
-            s[c + 2] = ((dl[e, u, j] - t0) if a else 0.0) / slack_norm
-            s[c + 3] = pos[e, u, 0] / region
-            s[c + 4] = pos[e, u, 1] / region
-            s[c + 5] = waiting[e, u] / K
-            s[c + 6] = uav_tasks[e, u]
-            c += 7
-        s[c] = j / K
-        s[c + 1] = time
-
-
-@njit(**EXACT)
-def _admit(j, choices, active, bits, dl, node, remote, rate, hz, work, n_up, cap, t0, cpb):
-    """SlotDecisions.admit: sub-step j's choices (E, U) in UAV order, the env's rule."""
-    E, U = choices.shape
-    for e in range(E):
-        for u in range(U):
-            if not active[e, u, j]:
-                continue
-            c = choices[e, u]
-            n = node[u, c]
-            b, dline = bits[e, u, j], dl[e, u, j]
-            up = b / rate[e, u, c] if remote[u, c] else 0.0
-            w_after = work[e, n] + b * cpb / hz[e, u, c]
-            base = w_after + t0
-            n_new = n_up[e, n] + (1.0 if up > 0 else 0.0)
-            if base + n_new * up <= dline and n_new <= cap[e, n]:
-                if up > 0:
-                    cap[e, n] = min(cap[e, n], (dline - base) / up)
-                work[e, n] = w_after
-                n_up[e, n] = n_new
-
-
-@njit(**EXACT)
 def _slot(J, paper, active, bits, dl, node, remote, rate, hz, kappa, avail, work, n_up, cap,
           kind, rate_obs, dist, pos, waiting, uav_tasks, node_hz, sc, p, noise, uniform,
           deterministic, obs, state, allowed, act_j, actions, slot_actions):
@@ -432,10 +316,10 @@ def _slot(J, paper, active, bits, dl, node, remote, rate, hz, kappa, avail, work
     envs = np.empty(E, np.int64)
     choices = np.zeros((E, U), np.int64)
     for j in range(J):
-        _observe(j, paper, active, bits, dl, node, remote, rate, hz, kappa, avail, work, n_up,
+        observe(j, paper, active, bits, dl, node, remote, rate, hz, kappa, avail, work, n_up,
                  cap, kind, rate_obs, dist, pos, waiting, uav_tasks, sc, obs[j], allowed[j])
         if paper:
-            _state_paper(j, active, bits, dl, work, n_up, node_hz, avail, rate_obs, dist, pos,
+            state_paper(j, active, bits, dl, work, n_up, node_hz, avail, rate_obs, dist, pos,
                          waiting, uav_tasks, sc, state[j])
         else:
             for e in range(E):
@@ -466,7 +350,7 @@ def _slot(J, paper, active, bits, dl, node, remote, rate, hz, kappa, avail, work
             for u in range(U):
                 actions[j, e, u] = choices[e, u]
                 slot_actions[e, u, j] = choices[e, u]
-        _admit(j, choices, active, bits, dl, node, remote, rate, hz, work, n_up, cap,
+        admit(j, choices, active, bits, dl, node, remote, rate, hz, work, n_up, cap,
                sc[0], sc[2])
 
 
@@ -487,8 +371,7 @@ def decide_slot_fast(d: SlotDecisions, packed: PackedActors, observation: str,
                state=np.empty((J, E, state_dim), np.float32),
                allowed=np.empty((J, E, U, D), bool), active=np.empty((J, E, U), bool),
                actions=np.empty((J, E, U), np.int64), slot=np.zeros((E, U, K), np.int64))
-    sc = (float(d.t0), float(d.tau), float(d.cycles_per_bit), float(d.p_tx),
-          float(d.slack_norm), float(d.time), float(K), float(d.region))
+    sc = scalars(d)
     node = np.ascontiguousarray(d.node[0])
     remote = np.ascontiguousarray(d.remote[0])
     _slot(J, observation == "paper", v.active, v.bits, v.deadline_s, node, remote, d.rate,
