@@ -93,8 +93,9 @@ def test_learn_benchmark_reports_time_to_quality(tiny_params):
     from lain.marl.learn_bench import bench_learn, steps_to
     out = bench_learn(methods=("happo",), seeds=(0,), workers=1, params=tiny_params,
                       steps=3 * 8 * 20)
-    assert out["bench"] == "learn" and set(out["references"]) == {"lb-rbo", "random-mix",
-                                                                  "coord-greedy", "target"}
+    assert out["bench"] == "learn"
+    assert set(out["references"]) == {"lb-rbo", "random-mix", "obs-rule", "coord-greedy",
+                                      "target"}
     row = out["rows"][0]
     for k in ("env_steps", "wall_s", "plateau_completion", "final_completion",
               "steps_to_lb-rbo", "wall_s_to_lb-rbo", "steps_to_coord-greedy",

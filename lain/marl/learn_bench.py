@@ -5,8 +5,10 @@ lain.experiments.training_scenarios: the default setting alone with experiments.
 setting, every six-UAV setting with uav_count), one run per seed, each on one core
 (training.torch_threads = 1; `--workers` runs side by side in spawned processes), validating the
 deterministic policy after every update on the validation episodes (`evaluation.validation_seed`,
-never the test episodes). References on the same validation episodes: LB-RBO's and the
-coordinated greedy's completion. Per run: the env-steps until the validation completion first
+never the test episodes). References on the same validation episodes: the completion of LB-RBO,
+the state-blind mixture, the best fixed rule on the derived features (obs-rule) and the
+coordinated greedy, and the target asked of the learners: 2 points above the better of LB-RBO
+and the mixture, and at most 1 point below obs-rule. Per run: the env-steps until the validation completion first
 reaches each reference (NaN if it never does), the wall seconds to get there (the run's wall
 time per env-step times those steps: validation included, start-up excluded), and the plateau,
 the mean validation completion over the last fifth of the updates, and the env-steps and wall
@@ -32,6 +34,8 @@ __all__ = ["bench_learn", "steps_to", "PLATEAU_TOLERANCE"]
 # "Reached its plateau": the validation completion first comes within this of the run's own
 # plateau (half a completion point: about the noise of one validation on 16 episodes).
 PLATEAU_TOLERANCE = 0.005
+# The yardsticks on the same validation episodes (lain.methods).
+REFERENCES = ("lb-rbo", "random-mix", "obs-rule", "coord-greedy")
 
 
 def steps_to(curve, level: float, column: str = "val_completion_ratio") -> float:
@@ -73,11 +77,10 @@ def bench_learn(methods=("happo", "dhappo"), seeds=(0, 1, 2), steps: int | None 
     p = with_overrides(p, over)
     ev = p.evaluation
     refs = {m: float(evaluate(m, p, ev.episodes, ev.validation_seed).completion_ratio.mean())
-            for m in ("lb-rbo", "random-mix", "coord-greedy")}
-    # the learners' target: >= 2 points above the better state-blind or rule-based yardstick
-    # and at least half way from it to the coordinated greedy
-    better = max(refs["lb-rbo"], refs["random-mix"])
-    refs["target"] = max(better + 0.02, better + 0.5 * (refs["coord-greedy"] - better))
+            for m in REFERENCES}
+    # the learners' target: >= 2 points above the better of LB-RBO and the state-blind
+    # mixture, and no more than 1 point below the best fixed rule on the derived features
+    refs["target"] = max(max(refs["lb-rbo"], refs["random-mix"]) + 0.02, refs["obs-rule"] - 0.01)
     jobs = [(m, s) for m in methods for s in seeds]
     with tempfile.TemporaryDirectory() as tmp:
         if workers > 1:
