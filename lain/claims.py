@@ -1,8 +1,24 @@
 """The paper's claims (model.md §11), each checked against our results: paper / ours / verdict.
 
-Generated from the results files and training curves, never typed by hand. A numeric claim
-whose scale depends on this reproduction's calibrated free parameters (load, reward weights)
-is reported but judged "not comparable"; relative claims (orderings, gains) are judged.
+Generated from the results files and training curves, never typed by hand.
+
+How a verdict is read (`judge`). Every "better", "faster", "best" and "gain of at least X"
+claim is a paired difference with its 95% t-interval over training seeds: seed s of a learner
+against the same test episodes of a rule, or against seed s of another learner or variant
+(`paired_units`). A level claim ("> 90%") is the same rule on one method's interval.
+
+    confirmed       the interval lies past the claimed margin, in the claimed direction
+    tie             the interval covers the margin
+    not confirmed   the interval lies short of the margin
+    not resolved    a "faster" difference smaller than the validation spacing the curves were
+                    measured at: the curves cannot tell it from no difference
+    not comparable  an input is missing (the reason names it), one training seed only (no
+                    interval), or the claim's scale depends on calibrated free parameters
+
+Margins are the paper's, as it states them: "+10%", "> 8%", "+6%" are relative gains (per
+seed, the ratio of the means on the same episodes, minus 1); "> 90% (HAPPO ~85%)" asks D-HAPPO
+above 90% and 5 points over HAPPO. A claim of several parts holds only if every part does; its
+verdict is the first found of: not confirmed, not comparable, tie, not resolved, confirmed.
 """
 from __future__ import annotations
 
@@ -13,10 +29,18 @@ import pandas as pd
 
 from lain.experiments import CURVE_Y
 from lain.methods import figure_methods, get
-from lain.plots import mean_ci, paired_difference, unit_values
+from lain.plots import mean_ci, unit_values
 
 # What D-HAPPO is compared with in the claims: the paper's baselines drawn in Figs. 5-7, and HAPPO.
 BASELINES = tuple(m for m in figure_methods() if get(m).kind == "baseline") + ("happo",)
+
+CONFIRMED, TIE, NOT_CONFIRMED = "confirmed", "tie", "not confirmed"
+NOT_RESOLVED, NOT_COMPARABLE = "not resolved", "not comparable"
+# Which verdict a claim of several parts takes: the first of these among its parts.
+PRECEDENCE = (NOT_CONFIRMED, NOT_COMPARABLE, TIE, NOT_RESOLVED, CONFIRMED)
+LABELS = {"dhappo": "D-HAPPO", "happo": "HAPPO"}
+# Fig. 4 is judged on the test episodes' reward, the quantity its curves draw.
+FIG4_METRIC = "episode_reward"
 
 
 @dataclass
@@ -28,170 +52,496 @@ class Claim:
     reason: str
 
 
-def _fmt(mu: float, hw: float, pct: bool = False) -> str:
-    if not np.isfinite(mu):
-        return "n/a"
-    if pct:
-        return f"{100 * mu:.1f}% ± {100 * hw:.1f}"
-    return f"{mu:,.3g} ± {hw:,.2g}"
+# --- numbers as the table shows them -----------------------------------------------------------
+@dataclass(frozen=True)
+class Unit:
+    """How a quantity is written: value x scale, `digits` decimals, then the suffix."""
+    scale: float
+    suffix: str
+    digits: int
+
+    def __call__(self, v: float, signed: bool = False) -> str:
+        if not np.isfinite(v):
+            return "n/a"
+        return f"{self.scale * v:{'+' if signed else ''},.{self.digits}f}{self.suffix}"
+
+    def pm(self, iv: "Interval", signed: bool = False) -> str:
+        """"mean ± half-width unit" ("+1.2 ± 0.4 pts")."""
+        if iv.n == 0:
+            return "n/a"
+        bare = Unit(self.scale, "", self.digits)
+        return f"{bare(iv.mean, signed)} ± {bare(iv.half)}{self.suffix}"
 
 
-def _at(df: pd.DataFrame, method: str, x: float, metric: str) -> tuple[float, float]:
-    d = df[(df.method == method) & np.isclose(df.x, x)]
-    return mean_ci(unit_values(d, metric)) if len(d) else (float("nan"), float("nan"))
+PCT = Unit(100, "%", 1)            # a completion level
+PTS = Unit(100, " pts", 1)         # a completion difference
+POINTS = Unit(100, "", 1)          # completion in the learners table (its caption says points)
+REL = Unit(100, "%", 1)            # a relative gain
+SEC = Unit(1, " s", 2)
+BITJ = Unit(1, " bit/J", 0)
+REWARD = Unit(1, "", 1)
+STEPS = Unit(1, " steps", 0)
+METRIC_UNITS = {"completion_ratio": (PCT, PTS), "avg_latency_s": (SEC, SEC),
+                "energy_efficiency_bit_per_j": (BITJ, BITJ), FIG4_METRIC: (REWARD, REWARD)}
 
 
-def _paired(df: pd.DataFrame, method: str, other: str, x: float, metric: str) -> str:
-    """"<method> - <other> = mean ± 95% half-width" on the same episodes (over training seeds)."""
-    at = np.isclose(df.x, x)
-    mu, hw = paired_difference(df[(df.method == method) & at], df[(df.method == other) & at],
-                               metric)
-    scale, unit = (100, " pts") if metric == "completion_ratio" else (1, "")
-    return (f"paired {method} - {other}: {scale * mu:+.1f} ± {scale * hw:.1f}{unit}"
-            if np.isfinite(mu) else f"paired {method} - {other}: n/a")
+# --- the rule ----------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Interval:
+    """Mean and 95% t half-width over `n` independent replicates (training seeds, or the
+    episodes of a rule)."""
+    mean: float
+    half: float
+    n: int
+    over: str = "seeds"
+
+    @classmethod
+    def of(cls, values, over: str = "seeds") -> "Interval":
+        v = np.asarray(values, float)
+        v = v[np.isfinite(v)]
+        mu, hw = mean_ci(v)
+        return cls(mu, hw, int(v.size), over)
+
+    @property
+    def lo(self) -> float:
+        return self.mean - self.half
+
+    @property
+    def hi(self) -> float:
+        return self.mean + self.half
 
 
-def _gain(df: pd.DataFrame, x: float, metric: str, against: tuple[str, ...]) -> tuple[float, str]:
-    """Relative gain of D-HAPPO over the best of `against` at x (mean values)."""
-    ours = _at(df, "dhappo", x, metric)[0]
-    others = {m: _at(df, m, x, metric)[0] for m in against}
-    others = {m: v for m, v in others.items() if np.isfinite(v)}
-    if not np.isfinite(ours) or not others:
-        return float("nan"), "n/a"
-    best = max(others, key=others.get)
-    return ours / others[best] - 1.0, best
+def judge(iv: Interval, margin: float = 0.0, direction: str = "above", unit: Unit = REWARD,
+          what: str = "values", signed: bool = True) -> tuple[str, str]:
+    """(verdict, reason) of "the quantity is `direction` ("above" | "below") `margin`": confirmed
+    if the 95% interval lies past the margin, tie if it covers it, not confirmed if it lies
+    short of it; not comparable without values or with one replicate (no interval)."""
+    if direction not in ("above", "below"):
+        raise ValueError(f"direction: 'above' or 'below', got {direction!r}")
+    if iv.n == 0:
+        return NOT_COMPARABLE, f"no {what}"
+    if iv.n < 2:
+        return NOT_COMPARABLE, f"one training seed ({unit(iv.mean, signed)}): no interval"
+    span = f"95% interval [{unit(iv.lo, signed)}, {unit(iv.hi, signed)}] over {iv.n} {iv.over}"
+    above = direction == "above"
+    past = iv.lo > margin if above else iv.hi < margin
+    short = iv.hi < margin if above else iv.lo > margin
+    if past:
+        return CONFIRMED, f"{span} lies {direction} {unit(margin, signed)}"
+    if short:
+        return NOT_CONFIRMED, f"{span} lies {'below' if above else 'above'} {unit(margin, signed)}"
+    return TIE, f"{span} covers {unit(margin, signed)}"
 
 
-def _missing(claim: str, paper: str) -> Claim:
-    return Claim(claim, paper, "n/a", "not comparable", "no result for this setting/method")
+def judge_within(iv: Interval, low: float, high: float, unit: Unit) -> tuple[str, str]:
+    """(verdict, reason) of "the quantity is within [low, high]": confirmed if the interval lies
+    inside, not confirmed if it lies outside, tie if it crosses an end."""
+    if iv.n < 2:
+        return judge(iv, unit=unit)
+    span = f"95% interval [{unit(iv.lo)}, {unit(iv.hi)}] over {iv.n} {iv.over}"
+    band = f"[{unit(low)}, {unit(high)}]"
+    if iv.lo >= low and iv.hi <= high:
+        return CONFIRMED, f"{span} lies inside {band}"
+    if iv.hi < low or iv.lo > high:
+        return NOT_CONFIRMED, f"{span} lies outside {band}"
+    return TIE, f"{span} crosses an end of {band}"
+
+
+@dataclass(frozen=True)
+class Part:
+    """One judged part of a claim."""
+    name: str
+    verdict: str
+    reason: str
+
+
+def combine(parts: list[Part]) -> tuple[str, str]:
+    """A claim of several parts holds only if every part does (PRECEDENCE)."""
+    verdict = min((p.verdict for p in parts), key=PRECEDENCE.index)
+    if len(parts) == 1:
+        return verdict, f"{parts[0].name}: {parts[0].reason}"
+    return verdict, "; ".join(f"{p.name}: {p.verdict}, {p.reason}" for p in parts)
+
+
+def missing(name: str, what: str) -> Part:
+    return Part(name, NOT_COMPARABLE, f"missing: {what}")
+
+
+# --- the values compared -----------------------------------------------------------------------
+def _has_seed(d: pd.DataFrame) -> bool:
+    return "train_seed" in d and d.train_seed.notna().any()
+
+
+def _rows(df: pd.DataFrame | None, method: str, x: float | None = None) -> pd.DataFrame:
+    if df is None or "method" not in df:
+        return pd.DataFrame()
+    d = df[df.method == method]
+    return d[np.isclose(d.x, x)] if x is not None else d
+
+
+def level(d: pd.DataFrame, metric: str) -> Interval:
+    """One method's mean and interval (over training seeds for a learner, lain.plots.unit_values)."""
+    if d.empty or metric not in d:
+        return Interval.of([])
+    return Interval.of(unit_values(d, metric), "seeds" if _has_seed(d) else "episodes")
+
+
+def paired_units(d: pd.DataFrame, other: pd.DataFrame, metric: str,
+                 relative: bool = False) -> np.ndarray:
+    """`d` minus `other` on the same episodes (matched on env and episode, and on the training
+    seed where both have one: seed s against seed s), one value per training seed of `d`: the
+    mean difference, or with relative=True the ratio of the two means minus 1. One value per
+    episode if `d` has no training seed. Empty if nothing pairs."""
+    if d.empty or other.empty:
+        return np.array([])
+    key = [c for c in ("env", "episode") if c in d and c in other]
+    seeded = _has_seed(d) and _has_seed(other)
+    if seeded:
+        key = ["train_seed"] + key
+    o = other.groupby(key)[metric].mean().rename("_other")
+    m = d.join(o, on=key).dropna(subset=[metric, "_other"])
+    if m.empty:
+        return np.array([])
+    unit = m.groupby("train_seed") if _has_seed(m) else m.groupby(key)
+    mine, theirs = unit[metric].mean(), unit["_other"].mean()
+    return ((mine / theirs - 1.0) if relative else (mine - theirs)).to_numpy(float)
+
+
+def paired(d: pd.DataFrame, other: pd.DataFrame, metric: str, relative: bool = False
+           ) -> Interval:
+    return Interval.of(paired_units(d, other, metric, relative),
+                       "seeds" if _has_seed(d) else "episodes")
+
+
+def _level_part(df, method: str, x: float, metric: str, threshold: float, direction: str,
+                name: str, where: str) -> Part:
+    d = _rows(df, method, x)
+    if d.empty:
+        return missing(name, f"{LABELS.get(method, method)} {where}")
+    return Part(name, *judge(level(d, metric), threshold, direction, METRIC_UNITS[metric][0],
+                             signed=False))
+
+
+def _ahead_of_each(df, x: float, metric: str, method: str, others: tuple[str, ...],
+                   margin: float, relative: bool, name: str, where: str,
+                   direction: str = "above") -> tuple[Part, str]:
+    """`method` ahead of every one of `others` by `margin` at x (paired on the same episodes).
+    Returns the part, decided by the comparison that holds least, and the `ours` text: the
+    difference from the closest competitor (the smallest lead)."""
+    unit = REL if relative else METRIC_UNITS[metric][1]
+    mine = _rows(df, method, x)
+    if mine.empty:
+        return missing(name, f"{LABELS.get(method, method)} {where}"), "n/a"
+    present = [o for o in others if not _rows(df, o, x).empty]
+    if not present:
+        return missing(name, f"{', '.join(LABELS.get(o, o) for o in others)} {where}"), "n/a"
+    sign = 1 if direction == "above" else -1
+    judged = []
+    for o in present:
+        iv = paired(mine, _rows(df, o, x), metric, relative)
+        judged.append((o, iv, *judge(iv, margin, direction, unit, f"pairs with {o}")))
+    closest = min(judged, key=lambda j: sign * j[1].mean if j[1].n else np.inf)
+    decisive = min(judged, key=lambda j: (PRECEDENCE.index(j[2]),
+                                          sign * j[1].mean if j[1].n else np.inf))
+    ours = f"{unit.pm(closest[1], True)} vs {closest[0]}"
+    reason = f"vs {decisive[0]}: {decisive[3]}"
+    if len(present) > 1:
+        reason += f" (judged against each of {', '.join(present)})"
+    return Part(name, decisive[2], reason), ours
+
+
+def _claim(claim: str, paper: str, ours: str, parts: list[Part], note: str = "") -> Claim:
+    verdict, reason = combine(parts)
+    return Claim(claim, paper, ours, verdict, reason + (f"; {note}" if note else ""))
+
+
+# --- Figs. 5-7 -----------------------------------------------------------------------------------
+def _missing_claim(claim: str, paper: str, what: str) -> Claim:
+    return Claim(claim, paper, "n/a", NOT_COMPARABLE, f"missing: {what}")
+
+
+def _fig5_claims(f5: pd.DataFrame | None) -> list[Claim]:
+    eta, c = "energy_efficiency_bit_per_j", "completion_ratio"
+    claims = (("Energy efficiency at 10 UAVs", "> 22,000 bit/J"),
+              ("Energy-efficiency gain over the second best at 10 UAVs", "~ +10%"),
+              ("Completion at 10 UAVs (HAPPO ~85%)", "> 90% (HAPPO ~85%)"))
+    d10 = _rows(f5, "dhappo", 10)
+    if d10.empty:
+        return [_missing_claim(name, paper, "D-HAPPO's Fig. 5 results at 10 UAVs")
+                for name, paper in claims] + [_latency_falls(f5)]
+    where = "at 10 UAVs"
+    iv = level(d10, eta)
+    out = [Claim(*claims[0], BITJ.pm(iv), NOT_COMPARABLE,
+                 "bit/J scales with the calibrated load (tasks per slot) and hover power; ours is "
+                 f"{'above' if iv.mean > 22000 else 'below'} 22,000")]
+    others = tuple(m for m in BASELINES if m != "dhappo")
+    part, ours = _ahead_of_each(f5, 10, eta, "dhappo", others, 0.10, True,
+                                "gain >= +10% over every other method", where)
+    out.append(_claim(*claims[1], ours, [part]))
+    above = _level_part(f5, "dhappo", 10, c, 0.90, "above", "D-HAPPO > 90%", where)
+    gap, gap_ours = _ahead_of_each(f5, 10, c, "dhappo", ("happo",), 0.05, False,
+                                   "D-HAPPO - HAPPO >= +5 pts (90% vs 85%)", where)
+    out.append(_claim(*claims[2], f"{PCT.pm(level(d10, c))} (HAPPO "
+                      f"{PCT.pm(level(_rows(f5, 'happo', 10), c))}); paired {gap_ours}",
+                      [above, gap]))
+    return out + [_latency_falls(f5)]
+
+
+def _seed_means(d: pd.DataFrame, metric: str) -> pd.Series:
+    return d.groupby("train_seed")[metric].mean() if _has_seed(d) else pd.Series(dtype=float)
+
+
+def _latency_falls(f5: pd.DataFrame | None) -> Claim:
+    """~2.3 s at 2 UAVs falling to ~1.5 s at 10: the fall per training seed (the 10-UAV and the
+    2-UAV policies of the same seed), and each end within 25% of the paper's."""
+    lat = "avg_latency_s"
+    l2, l10 = (_seed_means(_rows(f5, "dhappo", x), lat) for x in (2, 10))
+    name = "Latency from 2 to 10 UAVs"
+    if l2.empty or l10.empty:
+        gone = [f"{x} UAVs" for x, s in ((2, l2), (10, l10)) if s.empty]
+        return _missing_claim(name, "~2.3 s -> ~1.5 s",
+                              f"D-HAPPO's Fig. 5 results at {' and '.join(gone)}")
+    fall = (l10 - l2).dropna()
+    parts = [Part("falling", *judge(Interval.of(fall), 0.0, "below", SEC, "seeds at both ends")),
+             Part("2 UAVs ~2.3 s", *judge_within(Interval.of(l2), 0.75 * 2.3, 1.25 * 2.3, SEC)),
+             Part("10 UAVs ~1.5 s", *judge_within(Interval.of(l10), 0.75 * 1.5, 1.25 * 1.5,
+                                                  SEC))]
+    return _claim(name, "~2.3 s -> ~1.5 s",
+                  f"{SEC.pm(Interval.of(l2))} -> {SEC.pm(Interval.of(l10))}", parts,
+                  "each end within 25% of the paper's")
+
+
+def _fig6_claims(f6: pd.DataFrame | None) -> list[Claim]:
+    c = "completion_ratio"
+    name, paper = "Completion at 1.1 Mbit", "> 75%, > 8% over the best baseline"
+    if _rows(f6, "dhappo", 1.1).empty:
+        return [_missing_claim(name, paper, "D-HAPPO's Fig. 6 results at 1.1 Mbit")]
+    above = _level_part(f6, "dhappo", 1.1, c, 0.75, "above", "> 75%", "at 1.1 Mbit")
+    gain, ours = _ahead_of_each(f6, 1.1, c, "dhappo", BASELINES, 0.08, True,
+                                "gain > +8% over every baseline", "at 1.1 Mbit")
+    return [_claim(name, paper, f"{PCT.pm(level(_rows(f6, 'dhappo', 1.1), c))}; {ours}",
+                   [above, gain])]
+
+
+def _fig7_claims(f7: pd.DataFrame | None) -> list[Claim]:
+    c, lat, top = "completion_ratio", "avg_latency_s", 1.8e7
+    out = []
+    name, paper = "Completion at 18 MHz", "> 90%, +6% over HAPPO"
+    if _rows(f7, "dhappo", top).empty:
+        out.append(_missing_claim(name, paper, "D-HAPPO's Fig. 7 results at 18 MHz"))
+    else:
+        above = _level_part(f7, "dhappo", top, c, 0.90, "above", "> 90%", "at 18 MHz")
+        gain, ours = _ahead_of_each(f7, top, c, "dhappo", ("happo",), 0.06, True,
+                                    "gain >= +6% over HAPPO", "at 18 MHz")
+        out.append(_claim(name, paper, f"{PCT.pm(level(_rows(f7, 'dhappo', top), c))}; {ours}",
+                          [above, gain]))
+    name, paper = "Latency at every bandwidth", "< 2 s"
+    d = _rows(f7, "dhappo")
+    if d.empty:
+        out.append(_missing_claim(name, paper, "D-HAPPO's Fig. 7 results"))
+        return out
+    xs = sorted(d.x.unique())
+    parts = [_level_part(f7, "dhappo", x, lat, 2.0, "below", f"{x / 1e6:g} MHz", "")
+             for x in xs]
+    worst = max(xs, key=lambda x: level(_rows(f7, "dhappo", x), lat).mean)
+    out.append(_claim(name, paper, f"max {SEC.pm(level(_rows(f7, 'dhappo', worst), lat))} "
+                      f"(at {worst / 1e6:g} MHz)", parts))
+    return out
 
 
 def sweep_claims(results: dict[str, pd.DataFrame]) -> list[Claim]:
+    """The claims of Figs. 5-7 on the test episodes: results = {"fig5": ..., "fig6": ...,
+    "fig7": ...} (lain.experiments.sweep_results; a missing sweep reads "not comparable")."""
+    return (_fig5_claims(results.get("fig5")) + _fig6_claims(results.get("fig6"))
+            + _fig7_claims(results.get("fig7")))
+
+
+# --- training curves -----------------------------------------------------------------------------
+def final_level(curve: pd.DataFrame) -> float:
+    """Mean validation reward over the last fifth of a curve's validations, at least two (NaN
+    with fewer than two)."""
+    r = curve[CURVE_Y].to_numpy(float) if CURVE_Y in curve else np.array([])
+    r = r[np.isfinite(r)]
+    if r.size < 2:
+        return float("nan")
+    return float(r[-max(2, r.size // 5):].mean())
+
+
+def steps_to(curve: pd.DataFrame, target: float, rising: bool = True) -> tuple[float, float]:
+    """(env-steps of the first validation at or past `target`, the spacing to the validation
+    before it): the crossing lies within that spacing before the steps returned. NaNs if the
+    curve never gets there."""
+    r = curve[CURVE_Y].to_numpy(float)
+    s = curve.env_steps.to_numpy(float)
+    hit = np.nonzero(r >= target if rising else r <= target)[0]
+    if not hit.size:
+        return float("nan"), float("nan")
+    i = hit[0]
+    return float(s[i]), float(s[i] - s[i - 1]) if i > 0 else 0.0
+
+
+def common_target(groups: list[list[pd.DataFrame]], frac: float = 0.9) -> tuple[float, bool]:
+    """The level every group reaches on average: `frac` of the way from the mean first
+    validation to the least advanced group's mean final level. Returns (target, rising)."""
+    curves = [c for g in groups for c in g if len(c)]
+    start = float(np.mean([c[CURVE_Y].iloc[0] for c in curves])) if curves else float("nan")
+    finals = [Interval.of([final_level(c) for c in g]).mean for g in groups]
+    if not np.all(np.isfinite(finals)) or not np.isfinite(start):
+        return float("nan"), True                    # a group without a final level
+    rising = float(np.mean(finals)) >= start
+    end = min(finals) if rising else max(finals)
+    return start + frac * (end - start), rising
+
+
+def _by_seed(curves: list[pd.DataFrame], reference: list[pd.DataFrame]):
+    """Pairs (curve, reference curve) of the same training seed (curve.attrs["seed"], set by
+    lain.experiments; in list order where a curve has none)."""
+    if all("seed" in c.attrs for c in [*curves, *reference]):
+        ref = {r.attrs["seed"]: r for r in reference}
+        return [(c, ref[c.attrs["seed"]]) for c in curves if c.attrs["seed"] in ref]
+    return list(zip(curves, reference))
+
+
+def higher_part(a: list[pd.DataFrame], b: list[pd.DataFrame], name: str) -> Part:
+    """Final level of `a` minus that of `b`, paired by seed, above 0."""
+    diff = [final_level(x) - final_level(y) for x, y in _by_seed(a, b)]
+    return Part(name, *judge(Interval.of(diff), 0.0, "above", REWARD,
+                             "pairs of curves with two validations"))
+
+
+def faster_part(a: list[pd.DataFrame], b: list[pd.DataFrame], target: float, rising: bool,
+                name: str) -> Part:
+    """Env-steps for `a` to reach `target` minus those of `b`, paired by seed, below 0; "not
+    resolved" when the mean difference is within the validation spacing at the crossings
+    (each crossing is known only to within that spacing)."""
+    pairs = [(steps_to(x, target, rising), steps_to(y, target, rising)) for x, y in _by_seed(a, b)]
+    reached = [(sa, sb) for sa, sb in pairs if np.isfinite(sa[0]) and np.isfinite(sb[0])]
+    note = (f"; {len(pairs) - len(reached)} of {len(pairs)} seed pairs did not both reach it"
+            if len(reached) < len(pairs) else "")
+    iv = Interval.of([sa[0] - sb[0] for sa, sb in reached])
+    spacing = max([max(sa[1], sb[1]) for sa, sb in reached], default=float("nan"))
+    at = f"to reach {REWARD(target)}"
+    if iv.n >= 2 and (abs(iv.mean) < spacing or iv.mean == 0):
+        return Part(name, NOT_RESOLVED,
+                    f"{STEPS.pm(iv, True)} {at}, within the validation spacing of "
+                    f"{STEPS(spacing)}: the curves cannot resolve it{note}")
+    verdict, reason = judge(iv, 0.0, "below", STEPS, "seed pairs that both reach it")
+    return Part(name, verdict, f"{reason} ({at}){note}")
+
+
+def _convergence(curves: dict[str, list[pd.DataFrame]]) -> Claim:
+    name, paper = "Better convergence than HAPPO (default setting)", "D-HAPPO higher and faster"
+    d, h = curves.get("dhappo") or [], curves.get("happo") or []
+    if not d or not h:
+        gone = [LABELS[m] for m, c in (("dhappo", d), ("happo", h)) if not c]
+        return _missing_claim(name, paper, f"{' and '.join(gone)} training curves")
+    target, rising = common_target([d, h])
+    fd, fh = (Interval.of([final_level(c) for c in g]) for g in (d, h))
+    parts = [higher_part(d, h, "higher (final, paired by seed)"),
+             faster_part(d, h, target, rising, "faster (env-steps, paired by seed)")]
+    return _claim(name, paper, f"final {REWARD.pm(fd)} vs {REWARD.pm(fh)}", parts,
+                  "final = mean of the last fifth of the validations (at least two); the level "
+                  "is 90% of the way from the first validation to the lower final")
+
+
+# --- Fig. 4 --------------------------------------------------------------------------------------
+def _panel_values(fig4: pd.DataFrame | None, members: list[str]) -> str:
+    """The test-episode reward of each member present, and the best by mean."""
+    shown = {m: level(_rows(fig4, m), FIG4_METRIC) for m in members}
+    shown = {m: iv for m, iv in shown.items() if iv.n}
+    if not shown:
+        return "n/a"
+    best = max(shown, key=lambda m: shown[m].mean)
+    return f"{best} best by mean (" + ", ".join(f"{m} {REWARD.pm(iv)}"
+                                                 for m, iv in shown.items()) + ")"
+
+
+def best_part(fig4: pd.DataFrame | None, members: list[str], claimed: tuple[str, ...],
+              name: str) -> Part:
+    """Each claimed member better than each other member of the panel: the test-episode reward
+    of seed s minus that of the other's seed s on the same episodes, interval above 0. Ties are
+    ties: the default variant is not preferred."""
+    present = [m for m in members if not _rows(fig4, m).empty]
+    mine = [m for m in claimed if m in present]
+    others = [m for m in present if m not in claimed]
+    if not mine:
+        return missing(name, f"test-episode results of {' / '.join(claimed)}")
+    if not others:
+        return missing(name, "test-episode results of another variant of the panel")
+    judged = []
+    for c in mine:
+        for o in others:
+            iv = paired(_rows(fig4, c), _rows(fig4, o), FIG4_METRIC)
+            judged.append((f"{c} - {o}", iv, *judge(iv, 0.0, "above", REWARD,
+                                                   f"seed pairs of {c} and {o}")))
+    decisive = min(judged, key=lambda j: (PRECEDENCE.index(j[2]), j[1].mean if j[1].n else 0))
+    absent = [m for m in claimed if m not in present]
+    note = f"; not run: {', '.join(absent)}" if absent else ""
+    return Part(name, decisive[2], f"{decisive[0]} {REWARD.pm(decisive[1], True)}: "
+                f"{decisive[3]} (each claimed variant against each other){note}")
+
+
+def fastest_part(curves: dict[str, list[pd.DataFrame]], members: list[str],
+                 claimed: tuple[str, ...], name: str) -> Part:
+    """Each claimed member faster than each other member (faster_part), to a level every member
+    reaches on average (common_target)."""
+    present = [m for m in members if curves.get(m)]
+    mine = [m for m in claimed if m in present]
+    others = [m for m in present if m not in claimed]
+    if not mine:
+        return missing(name, f"training curves of {' / '.join(claimed)}")
+    if not others:
+        return missing(name, "training curves of another variant of the panel")
+    target, rising = common_target([curves[m] for m in present])
+    parts = [faster_part(curves[c], curves[o], target, rising, f"{c} - {o}")
+             for c in mine for o in others]
+    decisive = min(parts, key=lambda p: PRECEDENCE.index(p.verdict))
+    return Part(name, decisive.verdict, f"{decisive.name}: {decisive.reason}")
+
+
+# (panel, claim, paper, the variants the paper finds best, a note on what is not judged)
+FIG4_CLAIMS = (
+    ("activation", "Fig. 4a: tanh and ReLU rewards", "near 50, best", ("dhappo", "act_relu"),
+     "the level (near 50) is not comparable: the reward's scale depends on alpha, gamma and the "
+     "load; 'dhappo' is tanh"),
+    ("actor_lr", "Fig. 4b: best actor learning rate", "5e-4", ("dhappo",),
+     "'dhappo' is the default (tanh, 5e-4, 128, latent 32)"),
+    ("hidden", "Fig. 4c: best hidden size", "128 / 256", ("dhappo", "hid_256"),
+     "'dhappo' is hidden 128"),
+)
+
+
+def fig4_claims(curves: dict[str, list[pd.DataFrame]], panels: dict[str, list[str]],
+                fig4: pd.DataFrame | None) -> list[Claim]:
+    """Fig. 4's orderings. "Best" on the test episodes, from each variant's final checkpoint
+    (results/fig4.csv: episodes no training setting was chosen on); "fastest" on the validation
+    curves, the only record of how fast a run got there."""
     out = []
-    f5, f6, f7 = (results.get(k) for k in ("fig5", "fig6", "fig7"))
-    if f5 is not None and (f5.method == "dhappo").any():
-        mu, hw = _at(f5, "dhappo", 10, "energy_efficiency_bit_per_j")
-        out.append(Claim("Energy efficiency at 10 UAVs", "> 22,000 bit/J", _fmt(mu, hw),
-                         "not comparable",
-                         "bit/J scales with the calibrated load (tasks per slot) and hover power;"
-                         f" ours is {'above' if mu > 22000 else 'below'} 22,000"))
-        g, best = _gain(f5, 10, "energy_efficiency_bit_per_j", BASELINES)
-        out.append(Claim("Energy-efficiency gain over the second best at 10 UAVs", "~ +10%",
-                         f"{100 * g:+.1f}% vs {best} "
-                         f"({_paired(f5, 'dhappo', best, 10, 'energy_efficiency_bit_per_j')} bit/J)"
-                         if best != "n/a" else "n/a",
-                         "confirmed" if g >= 0.05 else "not confirmed",
-                         "confirmed if D-HAPPO leads by at least half the claimed margin"))
-        mu, hw = _at(f5, "dhappo", 10, "completion_ratio")
-        hmu, hhw = _at(f5, "happo", 10, "completion_ratio")
-        ok = mu > 0.9 and abs(hmu - 0.85) <= 0.05
-        out.append(Claim("Completion at 10 UAVs (HAPPO ~85%)", "> 90% (HAPPO ~85%)",
-                         f"{_fmt(mu, hw, True)} (HAPPO {_fmt(hmu, hhw, True)})",
-                         "confirmed" if ok else "not confirmed", "D-HAPPO > 90% and HAPPO 80-90%"))
-        l2, _ = _at(f5, "dhappo", 2, "avg_latency_s")
-        l10, _ = _at(f5, "dhappo", 10, "avg_latency_s")
-        ok = np.isfinite(l2) and np.isfinite(l10) and l10 < l2 and abs(l2 / 2.3 - 1) <= 0.25 \
-            and abs(l10 / 1.5 - 1) <= 0.25
-        out.append(Claim("Latency from 2 to 10 UAVs", "~2.3 s -> ~1.5 s",
-                         f"{l2:.2f} s -> {l10:.2f} s", "confirmed" if ok else "not confirmed",
-                         "falling, each end within 25% of the paper's"))
-    else:
-        out += [_missing("Fig. 5 claims (10 UAVs)", "eta > 22,000 bit/J, completion > 90%")]
-    if f6 is not None and (f6.method == "dhappo").any():
-        mu, hw = _at(f6, "dhappo", 1.1, "completion_ratio")
-        g, best = _gain(f6, 1.1, "completion_ratio", BASELINES)
-        ok = mu > 0.75 and g >= 0.08
-        out.append(Claim("Completion at 1.1 Mbit", "> 75%, > 8% over the best baseline",
-                         f"{_fmt(mu, hw, True)}, {100 * g:+.1f}% vs {best}"
-                         + (f" ({_paired(f6, 'dhappo', best, 1.1, 'completion_ratio')})"
-                            if best != "n/a" else ""),
-                         "confirmed" if ok else "not confirmed", "both parts must hold"))
-    else:
-        out.append(_missing("Completion at 1.1 Mbit", "> 75%, > 8% over the best baseline"))
-    if f7 is not None and (f7.method == "dhappo").any():
-        top = float(f7.x.max())
-        mu, hw = _at(f7, "dhappo", top, "completion_ratio")
-        g, _ = _gain(f7, top, "completion_ratio", ("happo",))
-        ok = mu > 0.9 and g >= 0.06
-        out.append(Claim(f"Completion at {top / 1e6:g} MHz", "> 90%, +6% over HAPPO",
-                         f"{_fmt(mu, hw, True)}, {100 * g:+.1f}% vs HAPPO "
-                         f"({_paired(f7, 'dhappo', 'happo', top, 'completion_ratio')})",
-                         "confirmed" if ok else "not confirmed", "both parts must hold"))
-        lat = [_at(f7, "dhappo", x, "avg_latency_s")[0] for x in sorted(f7.x.unique())]
-        ok = all(np.isfinite(lat)) and max(lat) < 2.0
-        out.append(Claim("Latency at every bandwidth", "< 2 s", f"max {max(lat):.2f} s",
-                         "confirmed" if ok else "not confirmed", "every bandwidth of the sweep"))
-    else:
-        out.append(_missing("Fig. 7 claims", "> 90% at 18 MHz, latency < 2 s"))
+    for panel, claim, paper, claimed, note in FIG4_CLAIMS:
+        members = panels.get(panel, [])
+        part = best_part(fig4, members, claimed, "best on the test episodes")
+        out.append(_claim(claim, paper, _panel_values(fig4, members), [part], note))
+    members = panels.get("latent_dim", [])
+    part = fastest_part(curves, members, ("dhappo", "lat_64"), "fastest (validation curves)")
+    run = [m for m in members if curves.get(m)]
+    ours = "n/a"
+    if run:
+        target, rising = common_target([curves[m] for m in run])
+        ours = f"steps to {REWARD(target)}: " + ", ".join(
+            f"{m} {STEPS.pm(Interval.of([steps_to(c, target, rising)[0] for c in curves[m]]))}"
+            for m in run)
+    out.append(_claim("Fig. 4d: fastest latent dimensions", "32 / 64", ours,
+                      [part], "'dhappo' is latent 32; speed is read on the validation curves "
+                      "(only the final checkpoint is kept for the test episodes)"))
     return out
 
 
-def _final(curve: pd.DataFrame) -> float:
-    """Mean validation reward over the last fifth of a curve."""
-    n = max(1, len(curve) // 5)
-    return float(curve[CURVE_Y].iloc[-n:].mean())
-
-
-def _steps_to(curve: pd.DataFrame, frac: float = 0.9) -> float:
-    """Environment steps at which the curve first reaches `frac` of its final level
-    (measured from its first value, so negative rewards work too)."""
-    r = curve[CURVE_Y].to_numpy()
-    start, end = r[0], _final(curve)
-    target = start + frac * (end - start)
-    hit = np.nonzero((r >= target) if end >= start else (r <= target))[0]
-    return float(curve.env_steps.iloc[hit[0]]) if hit.size else float("nan")
-
-
-def curve_claims(curves: dict[str, list[pd.DataFrame]], panels: dict[str, list[str]]) -> list[Claim]:
+def curve_claims(curves: dict[str, list[pd.DataFrame]], panels: dict[str, list[str]],
+                 fig4: pd.DataFrame | None = None) -> list[Claim]:
     """curves: group name -> curves over seeds ("happo", "dhappo", and Fig. 4 variant names);
-    panels: Fig. 4 panel -> the variant names in it (with "dhappo" as its default member)."""
-    out = []
-    if curves.get("dhappo") and curves.get("happo"):
-        d = [_final(c) for c in curves["dhappo"]]
-        h = [_final(c) for c in curves["happo"]]
-        ds = [_steps_to(c) for c in curves["dhappo"]]
-        hs = [_steps_to(c) for c in curves["happo"]]
-        (dm, dh), (hm, hh) = mean_ci(np.array(d)), mean_ci(np.array(h))
-        (dsm, _), (hsm, _) = mean_ci(np.array(ds)), mean_ci(np.array(hs))
-        ok = dm >= hm and dsm <= hsm
-        out.append(Claim("Better convergence than HAPPO (default setting)",
-                         "D-HAPPO higher and faster",
-                         f"final {dm:.1f} ± {dh:.1f} vs {hm:.1f} ± {hh:.1f}; 90% at "
-                         f"{dsm:,.0f} vs {hsm:,.0f} steps",
-                         "confirmed" if ok else "not confirmed",
-                         f"final = mean of the last fifth; over {len(d)} and {len(h)} seeds"))
-    else:
-        out.append(_missing("Better convergence than HAPPO", "D-HAPPO higher and faster"))
-
-    def best_of(panel: str, key) -> tuple[str, dict]:
-        vals = {v: np.mean([key(c) for c in curves[v]]) for v in panels.get(panel, [])
-                if curves.get(v)}
-        vals = {k: v for k, v in vals.items() if np.isfinite(v)}
-        return (max(vals, key=vals.get) if vals else "n/a"), vals
-
-    act, vals = best_of("activation", _final)
-    tanh_relu = [vals.get(k, np.nan) for k in ("dhappo", "act_relu")]
-    out.append(Claim("Fig. 4a: tanh and ReLU rewards", "near 50, best",
-                     f"tanh {tanh_relu[0]:.1f}, relu {tanh_relu[1]:.1f}; best {act}",
-                     "not comparable", "the reward's scale depends on alpha, gamma and the load;"
-                     f" ordering: {'tanh/relu best' if act in ('dhappo', 'act_relu') else 'another is best'}"))
-    for panel, claim, paper, want in (
-            ("actor_lr", "Fig. 4b: best actor learning rate", "5e-4", ("dhappo",)),
-            ("hidden", "Fig. 4c: best hidden size", "128 / 256", ("dhappo", "hid_256"))):
-        best, vals = best_of(panel, _final)
-        out.append(Claim(claim, paper, f"{best} (final rewards: "
-                         + ", ".join(f"{k} {v:.1f}" for k, v in vals.items()) + ")",
-                         "confirmed" if best in want else ("not comparable" if best == "n/a"
-                                                           else "not confirmed"),
-                         "'dhappo' is the default (tanh, 5e-4, 128, latent 32)"))
-    fastest, vals = best_of("latent_dim", lambda c: -_steps_to(c))
-    out.append(Claim("Fig. 4d: fastest latent dimensions", "32 / 64",
-                     f"{fastest} (steps to 90%: "
-                     + ", ".join(f"{k} {-v:,.0f}" for k, v in vals.items()) + ")",
-                     "confirmed" if fastest in ("dhappo", "lat_64") else
-                     ("not comparable" if fastest == "n/a" else "not confirmed"),
-                     "'dhappo' is latent 32"))
-    return out
+    panels: Fig. 4 panel -> the variant names in it (with "dhappo" as its default member);
+    fig4: the variants on the test episodes (lain.experiments.fig4_results)."""
+    return [_convergence(curves)] + fig4_claims(curves, panels, fig4)
 
 
 def flattening(curves: dict[str, list[pd.DataFrame]],
@@ -216,45 +566,66 @@ def flattening(curves: dict[str, list[pd.DataFrame]],
         mean_tail = tail.mean(axis=0)
         move = float(mean_tail[-1] - mean_tail[0])
         band = float(np.mean([mean_ci(tail[:, i])[1] for i in range(n)]))
-        level, mean_band = mean_ci(tail.mean(axis=1))
+        level_, mean_band = mean_ci(tail.mean(axis=1))
 
         def verdict(width: float) -> str:
             return "n/a (one seed)" if len(runs) < 2 else "yes" if abs(move) < width else "no"
         rows.append({"method": m, "seeds": len(runs), "updates": length, "last_fifth": n,
-                     "last_fifth_mean": level, "move": move, "band_95": band,
+                     "last_fifth_mean": level_, "move": move, "band_95": band,
                      "flattened": verdict(band), "mean_band_95": mean_band,
                      "within_mean_band": verdict(mean_band)})
     return pd.DataFrame(rows)
 
 
-YARDSTICKS = ("lb-rbo", "random-mix", "coord-greedy")
+# --- the learners at every point -----------------------------------------------------------------
+# The yardsticks a learner is held to at each point: the better of these that the results hold.
+YARDSTICKS = ("lb-rbo", "random-mix", "obs-rule")
+REFERENCE = "coord-greedy"
+DIFFERENCES = (("dhappo - happo", "dhappo", "happo"), ("dhappo - better", "dhappo", None),
+               ("happo - better", "happo", None))
+
+
+def better_yardstick(df: pd.DataFrame, x: float, metric: str = "completion_ratio") -> str | None:
+    """The yardstick of YARDSTICKS with the higher mean at x (None if the results hold none)."""
+    means = {m: level(_rows(df, m, x), metric).mean for m in YARDSTICKS}
+    means = {m: v for m, v in means.items() if np.isfinite(v)}
+    return max(means, key=means.get) if means else None
+
+
+def point_difference(df: pd.DataFrame, x: float, a: str, b: str | None,
+                     metric: str = "completion_ratio") -> tuple[Interval, str]:
+    """`a` minus `b` at x, paired on the same episodes, and its verdict against 0."""
+    if b is None:
+        return Interval.of([]), NOT_COMPARABLE
+    iv = paired(_rows(df, a, x), _rows(df, b, x), metric)
+    return iv, judge(iv, 0.0, "above", METRIC_UNITS[metric][1])[0]
 
 
 def learners_table(results: dict[str, pd.DataFrame], metric: str = "completion_ratio"
                    ) -> pd.DataFrame:
     """At every point of Figs. 5-7: each learner and the yardsticks (mean; a learner's ± is the
-    95% interval over training seeds), and paired differences on the same test episodes
-    (over training seeds): D-HAPPO - HAPPO, and each learner minus the better of LB-RBO and
-    the random mixture at that point. Completion in points."""
+    95% interval over training seeds), and paired differences on the same test episodes (over
+    training seeds; learner against learner seed by seed): D-HAPPO - HAPPO, and each learner
+    minus the better of the yardsticks (YARDSTICKS, those present) at that point, each with
+    its verdict against 0 (`judge`). Completion in points."""
     rows = []
     for sweep, df in results.items():
         if df is None or not (df.method.isin(["dhappo", "happo"])).any():
             continue
+        shown = [m for m in (*YARDSTICKS, REFERENCE) if (df.method == m).any()]
         for x in sorted(df.x.unique()):
             row = {"sweep": sweep, "x": x}
-            for m in ("dhappo", "happo") + YARDSTICKS:
-                mu, hw = _at(df, m, x, metric)
-                row[m] = (f"{100 * mu:.1f} ± {100 * hw:.1f}" if m in ("dhappo", "happo")
-                          else f"{100 * mu:.1f}") if np.isfinite(mu) else "n/a"
-            better = max(("lb-rbo", "random-mix"), key=lambda m: _at(df, m, x, metric)[0])
-            at = np.isclose(df.x, x)
-            for name, (a, b) in (("dhappo - happo", ("dhappo", "happo")),
-                                 ("dhappo - better", ("dhappo", better)),
-                                 ("happo - better", ("happo", better))):
-                mu, hw = paired_difference(df[(df.method == a) & at], df[(df.method == b) & at],
-                                           metric)
-                row[name] = f"{100 * mu:+.1f} ± {100 * hw:.1f}" if np.isfinite(mu) else "n/a"
-            row["better"] = better
+            for m in ("dhappo", "happo"):
+                row[m] = POINTS.pm(level(_rows(df, m, x), metric))
+            for m in shown:
+                mu = level(_rows(df, m, x), metric).mean
+                row[m] = f"{100 * mu:.1f}" if np.isfinite(mu) else "n/a"
+            better = better_yardstick(df, x, metric)
+            for name, a, b in DIFFERENCES:
+                iv, verdict = point_difference(df, x, a, b or better, metric)
+                row[name] = POINTS.pm(iv, True)
+                row[f"{name}: verdict"] = verdict
+            row["better"] = better or "n/a"
             rows.append(row)
     return pd.DataFrame(rows)
 
