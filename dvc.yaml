@@ -174,6 +174,24 @@ stages:
         - runs/evaluate/${key}.ipynb
         - results/${item.sweep}/${item.setting}.csv
 
+  # Fig. 4's runs on the default setting's test episodes, each seed's final checkpoint: what
+  # Fig. 4's orderings are judged on (the validation episodes chose the training settings).
+  evaluate_fig4:
+    cmd: >-
+      papermill notebooks/evaluate_fig4.ipynb runs/evaluate_fig4.ipynb -k python3 --cwd .
+      --log-level ERROR -p profile ${profile} -p require_checkpoints True -p out results/fig4.csv
+    deps:
+      - runs/resolved/settings/default.json
+      - runs/resolved/sections/evaluation.json
+      - runs/resolved/sections/experiments.json
+      - notebooks/evaluate_fig4.ipynb
+      - lain
+      - models/dhappo/default
+      - models/fig4
+    outs:
+      - runs/evaluate_fig4.ipynb
+      - results/fig4.csv
+
   fig4:
     cmd: >-
       papermill notebooks/fig4.ipynb runs/fig4.ipynb -k python3 --cwd . --log-level ERROR
@@ -212,16 +230,20 @@ stages:
         - figures/${item}.png:
             cache: false
 
+  # The claims (figures/claims.md) and the README's results block (figures/results.md, copied
+  # into README.md by `python -m lain.readme`, which `make repro` runs after dvc).
   report:
     cmd: >-
       papermill notebooks/report.ipynb runs/report.ipynb -k python3 --cwd . --log-level ERROR
       -p profile ${profile} -p results_dir results -p out figures/claims.md
-      -p losses figures/losses
+      -p block figures/results.md -p losses figures/losses
     deps:
       - runs/resolved/sweeps
       - runs/resolved/sections/experiments.json
+      - runs/resolved/sections/evaluation.json
       - notebooks/report.ipynb
       - lain/claims.py
+      - lain/readme.py
       - lain/experiments.py
       - lain/plots.py
       - results
@@ -231,6 +253,8 @@ stages:
     outs:
       - runs/report.ipynb
       - figures/claims.md:
+          cache: false
+      - figures/results.md:
           cache: false
       - figures/losses.pdf:
           cache: false

@@ -259,6 +259,46 @@ def evaluate_point(params: Params, sweep: str, setting: str, models_dir: str | P
     return pd.concat(frames, ignore_index=True)
 
 
+FIG4_RESULTS = "fig4.csv"
+
+
+def evaluate_fig4(params: Params, models_dir: str | Path = MODELS,
+                  require_checkpoints: bool = True):
+    """Fig. 4's runs on the default setting's test episodes (evaluation.seed, .episodes), from
+    each run's final checkpoint: the default D-HAPPO (method "dhappo") and every variant of the
+    profile (method = the variant's name), one block of rows per training seed (`train_seed`).
+    What Fig. 4's claims are judged on: the validation episodes chose the training settings."""
+    import pandas as pd
+
+    from lain.evaluate import evaluate
+
+    ev = params.evaluation
+    models = Path(models_dir)
+    runs = {"dhappo": models / "dhappo" / policy_of(params, "default")}
+    runs.update({v: models / "fig4" / v for v in params.experiments.fig4_variants})
+    frames = []
+    for name, folder in runs.items():
+        for seed in params.experiments.seeds:
+            ckpt = folder / str(seed) / "checkpoint.pt"
+            if not ckpt.exists():
+                if require_checkpoints:
+                    raise FileNotFoundError(f"evaluate_fig4: no checkpoint {ckpt}")
+                continue
+            frames.append(evaluate("dhappo", params, ev.episodes, ev.seed, checkpoint=ckpt)
+                          .assign(method=name, train_seed=seed, setting="default"))
+    if not frames:
+        return pd.DataFrame(columns=["method", "train_seed", "env", "episode", "episode_reward",
+                                     "completion_ratio"])
+    return pd.concat(frames, ignore_index=True)
+
+
+def fig4_results(results_dir: str | Path = "results"):
+    """results/fig4.csv (the evaluate_fig4 stage), or None where it is absent."""
+    import pandas as pd
+    f = Path(results_dir) / FIG4_RESULTS
+    return pd.read_csv(f) if f.exists() else None
+
+
 def sweep_results(params: Params, sweep: str, results_dir: str | Path = "results"):
     """The evaluate stages' results of one sweep (results/<sweep>/<setting>.csv, for this
     profile's values only); where none exist (a notebook run outside the pipeline), the
