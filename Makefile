@@ -14,7 +14,7 @@ REPRO := $(if $(filter 1,$(JOBS)),$(BIN)/dvc repro,$(BIN)/python -m lain.dispatc
 # dvc stages call papermill and python from the venv.
 export PATH := $(abspath $(BIN)):$(PATH)
 
-.PHONY: venv repro test test-unit test-notebooks test-pipeline bench lock clean-venv
+.PHONY: venv repro test test-unit test-notebooks test-pipeline bench lock clean-venv nbval-refs
 
 $(STAMP): environment.lock pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -32,15 +32,27 @@ profile.yaml: FORCE venv
 
 # dvc runs one stage at a time; with JOBS > 1, lain.dispatch hands the stale stages to a Dask
 # LocalCluster of JOBS workers, each stage still run and recorded by `dvc repro --single-item`
-# (same outputs byte for byte, tests/test_dispatch.py).
+# (same outputs byte for byte, tests/test_dispatch.py). Then the README's results block is
+# copied from figures/results.md (the report stage's).
 repro: venv profile.yaml
 	$(REPRO)
+	$(BIN)/python -m lain.readme
 
-# Unit and property tests, then every notebook as committed (nbval), then the smoke pipeline
-# through dvc.yaml in a scratch copy (tests/test_pipeline.py, part of the first command).
+# Unit and property tests, then the smoke pipeline through dvc.yaml in a scratch copy
+# (tests/test_pipeline.py, part of the first command), then every notebook run by nbval from
+# its reference copy in tests/notebooks (the same cells, tests/test_nbrefs.py): the cells tagged
+# nbval-check-output must print what the copy stored (machine-dependent text sanitised by
+# tests/nbval_sanitize.cfg), the others must run.
+NBVAL := $(BIN)/pytest --nbval-lax --nbval-current-env -p no:cacheprovider \
+	--nbval-sanitize-with tests/nbval_sanitize.cfg
 test: venv
 	$(BIN)/pytest tests
-	$(BIN)/pytest --nbval-lax --nbval-current-env -p no:cacheprovider notebooks
+	$(NBVAL) tests/notebooks
+
+# Rewrite the reference copies: run each notebook with a tagged cell and store only those cells'
+# outputs (notebooks/ itself stays without outputs). After a change that moves a tagged number.
+nbval-refs: venv
+	$(BIN)/python -m lain.nbrefs
 
 bench: venv
 	$(BIN)/python -m lain.bench env
