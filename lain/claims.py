@@ -69,6 +69,8 @@ class Unit:
         """"mean ± half-width unit" ("+1.2 ± 0.4 pts")."""
         if iv.n == 0:
             return "n/a"
+        if iv.n == 1:                                    # no interval: the value alone
+            return self(iv.mean, signed)
         bare = Unit(self.scale, "", self.digits)
         return f"{bare(iv.mean, signed)} ± {bare(iv.half)}{self.suffix}"
 

@@ -29,7 +29,7 @@ def test_readme_results_block_is_the_generated_file():
     assert block == (ROOT / readme.BLOCK).read_text(), \
         "README.md's results block differs from figures/results.md: run `python -m lain.readme`"
     assert block.startswith(readme.SOURCE)
-    assert "| claim" in block and "| verdict" in block.replace(" verdict ", "| verdict ")
+    assert "| claim" in block and "verdict" in block           # the claims table comes with it
 
 
 def _locked_profile() -> str:
