@@ -182,7 +182,7 @@ def _rows(df: pd.DataFrame | None, method: str, x: float | None = None) -> pd.Da
 
 
 def level(d: pd.DataFrame, metric: str) -> Interval:
-    """One method's mean and interval (over training seeds for a learner, lain.plots.unit_values)."""
+    """One method's mean and interval (over training seeds for a learner: unit_values)."""
     if d.empty or metric not in d:
         return Interval.of([])
     return Interval.of(unit_values(d, metric), "seeds" if _has_seed(d) else "episodes")
@@ -225,8 +225,7 @@ def _level_part(df, method: str, x: float, metric: str, threshold: float, direct
 
 
 def _ahead_of_each(df, x: float, metric: str, method: str, others: tuple[str, ...],
-                   margin: float, relative: bool, name: str, where: str,
-                   direction: str = "above") -> tuple[Part, str]:
+                   margin: float, relative: bool, name: str, where: str) -> tuple[Part, str]:
     """`method` ahead of every one of `others` by `margin` at x (paired on the same episodes).
     Returns the part, decided by the comparison that holds least, and the `ours` text: the
     difference from the closest competitor (the smallest lead)."""
@@ -237,14 +236,13 @@ def _ahead_of_each(df, x: float, metric: str, method: str, others: tuple[str, ..
     present = [o for o in others if not _rows(df, o, x).empty]
     if not present:
         return missing(name, f"{', '.join(LABELS.get(o, o) for o in others)} {where}"), "n/a"
-    sign = 1 if direction == "above" else -1
     judged = []
     for o in present:
         iv = paired(mine, _rows(df, o, x), metric, relative)
-        judged.append((o, iv, *judge(iv, margin, direction, unit, f"pairs with {o}")))
-    closest = min(judged, key=lambda j: sign * j[1].mean if j[1].n else np.inf)
+        judged.append((o, iv, *judge(iv, margin, "above", unit, f"pairs with {o}")))
+    closest = min(judged, key=lambda j: j[1].mean if j[1].n else np.inf)
     decisive = min(judged, key=lambda j: (PRECEDENCE.index(j[2]),
-                                          sign * j[1].mean if j[1].n else np.inf))
+                                          j[1].mean if j[1].n else np.inf))
     ours = f"{unit.pm(closest[1], True)} vs {closest[0]}"
     reason = f"vs {decisive[0]}: {decisive[3]}"
     if len(present) > 1:

@@ -27,7 +27,7 @@ def is_checked(cell) -> bool:
 
 
 def cell_differences(notebook, copy) -> list[str]:
-    """Where `copy`'s cells differ from `notebook`'s (type, source, tags); [] if they are the same."""
+    """Where `copy`'s cells differ from `notebook`'s (type, source, tags); [] if nowhere."""
     if len(notebook.cells) != len(copy.cells):
         return [f"{len(notebook.cells)} cells in the notebook, {len(copy.cells)} in the copy"]
     out = []

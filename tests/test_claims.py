@@ -48,7 +48,7 @@ def rules(v):
     return {m: v for m in ("lb-rbo", "mu-so", "gm-sp")}
 
 
-# --- the rule --------------------------------------------------------------------------------------
+# --- the rule -------------------------------------------------------------------------------------
 def test_judge_reads_the_interval_against_the_margin():
     iv = Interval.of([0.06, 0.07, 0.08])                  # 0.07 ± T2 * 0.01 / sqrt(3)
     assert iv.half == pytest.approx(T2 * 0.01 / np.sqrt(3))
@@ -99,15 +99,15 @@ def test_intervals_are_over_training_seeds():
     assert cl.level(ours, "completion_ratio").n == 2
 
 
-# --- Fig. 5 at 10 UAVs ------------------------------------------------------------------------------
+# --- Fig. 5 at 10 UAVs ----------------------------------------------------------------------------
 def fig5(dhappo, happo, others=0.5, metric="completion_ratio", xs=(10,)):
     return frame(*(point(x, {"dhappo": dhappo, "happo": happo, **rules(others)}, metric)
                    for x in xs))
 
 
 def test_energy_efficiency_level_is_not_comparable_and_says_so_when_missing():
-    c = claim(sweep_claims({"fig5": fig5([2e5] * 3, [1e5] * 3, 1e5, "energy_efficiency_bit_per_j")}),
-              "Energy efficiency at 10")
+    f5 = fig5([2e5] * 3, [1e5] * 3, 1e5, "energy_efficiency_bit_per_j")
+    c = claim(sweep_claims({"fig5": f5}), "Energy efficiency at 10")
     assert c.verdict == "not comparable" and "above 22,000" in c.reason
     c = claim(sweep_claims({"fig5": fig5([.9] * 3, [.8] * 3, xs=(6,))}), "Energy efficiency at 10")
     assert c.verdict == "not comparable" and "missing" in c.reason and "10 UAVs" in c.reason
@@ -224,7 +224,7 @@ def test_one_training_seed_gives_no_verdict():
     assert c.verdict == "not comparable" and "one training seed" in c.reason
 
 
-# --- training curves --------------------------------------------------------------------------------
+# --- training curves ------------------------------------------------------------------------------
 def curve(rewards, seed=None, step=1600):
     r = np.asarray(rewards, float)
     c = pd.DataFrame({"env_steps": step * np.arange(len(r)), CURVE_Y: r})

@@ -23,7 +23,7 @@ def test_quickstart_runs():
     assert "params" in scope and "step" in scope
 
 
-# --- the results block -----------------------------------------------------------------------------
+# --- the results block ----------------------------------------------------------------------------
 def test_readme_results_block_is_the_generated_file():
     block = readme.readme_block((ROOT / "README.md").read_text())
     assert block == (ROOT / readme.BLOCK).read_text(), \
