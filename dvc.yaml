@@ -119,6 +119,7 @@ stages:
       - lain/auction.py
       - lain/assigners.py
       - lain/decisions.py
+      - lain/decision_kernels.py
       - lain/experiments.py
     outs:
       - runs/train/${item.method}-${item.setting}-${item.seed}.ipynb
@@ -146,10 +147,40 @@ stages:
       - lain/auction.py
       - lain/assigners.py
       - lain/decisions.py
+      - lain/decision_kernels.py
       - lain/experiments.py
     outs:
       - runs/train/fig4-${item.variant}.ipynb
       - models/fig4/${item.variant}:
+          persist: true
+
+  # The learners on the derived per-task features (training.observation: derived; model.md
+  # §10), the default policy as the train stage trains it: a row of the learners table.
+  train_derived:
+    matrix:
+      method: [happo, dhappo]
+      seed: ${seeds}
+    cmd: >-
+      papermill notebooks/train.ipynb runs/train/${item.method}-derived-${item.seed}.ipynb
+      -k python3 --cwd . --log-level ERROR -p profile ${profile} -p method ${item.method}
+      -p setting default -p derived True -p seed ${item.seed} -p progress False
+      -p foreign restart -p out_dir models/${item.method}-derived/default/${item.seed}
+    deps:
+      - runs/resolved/derived.json
+      - notebooks/train.ipynb
+      - lain/marl
+      - lain/env.py
+      - lain/world.py
+      - lain/channel.py
+      - lain/energy.py
+      - lain/auction.py
+      - lain/assigners.py
+      - lain/decisions.py
+      - lain/decision_kernels.py
+      - lain/experiments.py
+    outs:
+      - runs/train/${item.method}-derived-${item.seed}.ipynb
+      - models/${item.method}-derived/default/${item.seed}:
           persist: true
 
   # One point of a sweep: the five methods and the references on the evaluation episodes; the
@@ -178,19 +209,38 @@ stages:
   # Fig. 4's orderings are judged on (the validation episodes chose the training settings).
   evaluate_fig4:
     cmd: >-
-      papermill notebooks/evaluate_fig4.ipynb runs/evaluate_fig4.ipynb -k python3 --cwd .
-      --log-level ERROR -p profile ${profile} -p require_checkpoints True -p out results/fig4.csv
+      papermill notebooks/evaluate_runs.ipynb runs/evaluate_fig4.ipynb -k python3 --cwd .
+      --log-level ERROR -p profile ${profile} -p runs fig4 -p require_checkpoints True
+      -p out results/fig4.csv
     deps:
       - runs/resolved/settings/default.json
       - runs/resolved/sections/evaluation.json
       - runs/resolved/sections/experiments.json
-      - notebooks/evaluate_fig4.ipynb
+      - notebooks/evaluate_runs.ipynb
       - lain
-      - models/dhappo/default
       - models/fig4
     outs:
       - runs/evaluate_fig4.ipynb
       - results/fig4.csv
+
+  # The learners on the derived per-task features at the default setting, on its test
+  # episodes: rows of the learners table beside the default (paper-observation) learners.
+  evaluate_derived:
+    cmd: >-
+      papermill notebooks/evaluate_runs.ipynb runs/evaluate_derived.ipynb -k python3 --cwd .
+      --log-level ERROR -p profile ${profile} -p runs derived -p require_checkpoints True
+      -p out results/derived.csv
+    deps:
+      - runs/resolved/settings/default.json
+      - runs/resolved/sections/evaluation.json
+      - runs/resolved/sections/experiments.json
+      - notebooks/evaluate_runs.ipynb
+      - lain
+      - models/happo-derived/default
+      - models/dhappo-derived/default
+    outs:
+      - runs/evaluate_derived.ipynb
+      - results/derived.csv
 
   fig4:
     cmd: >-
@@ -202,7 +252,6 @@ stages:
       - notebooks/fig4.ipynb
       - lain/plots.py
       - lain/experiments.py
-      - models/dhappo/default
       - models/fig4
     outs:
       - runs/fig4.ipynb

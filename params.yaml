@@ -111,6 +111,15 @@ training:                     # HAPPO / D-HAPPO (model.md §10); HARL's HAPPO de
                               # = an agent's k_pull tasks at once from the slot's observation (the
                               # earlier design: it stayed at the state-blind mixture's level; README,
                               # "Training settings")
+  observation: paper          # model.md §10: what a decision sees. paper = Eq. 36's raw quantities for the
+                              # task at hand (per destination the link's rate alone on its band, the
+                              # distance, the compute queue W and the uploads admitted this slot, the CPU
+                              # speed, its kind; the task's size and time to deadline; the UAV's position
+                              # and its area's waiting tasks): the network has to learn what the greedy
+                              # computes. derived = the env's completion and admission formulas evaluated
+                              # per destination (upload at the share, slack, admissible, energy): a fixed
+                              # rule on it (obs-rule) already scores what a learner scores; kept as the
+                              # train_derived rows of the learners tables
   substep_gamma: 0.0          # model.md §10: discount between the decisions of one slot; gamma applies
                               # from a slot's last decision to the next slot's first. 0: a decision's
                               # return within its slot is its sub-step's reward (the task just decided,
@@ -123,10 +132,11 @@ training:                     # HAPPO / D-HAPPO (model.md §10); HARL's HAPPO de
                               # (within 0.2 points, README "Training settings"); 3 keeps three
                               # episodes per update of each setting the six-UAV policy plays, at ~3/4
                               # of 4's cost
-  total_env_steps: 3000       # env-steps per run (one = one slot of one episode): 10 updates, so the
-                              # six-UAV policy sees each of its ten settings once. By `python -m
-                              # lain.bench learn` both learners are at their plateau after 1-3 updates
-                              # (README, Learners)
+  total_env_steps: 10500      # env-steps of a run trained on one setting (one = one slot of one episode):
+                              # 35 updates; the Fig. 5 policies and every Fig. 4 run. Chosen with `python
+                              # -m lain.bench learn` on the validation episodes so that every run is at
+                              # its plateau (D-HAPPO's from ~8k; README, Learners). A policy trained over
+                              # several settings: experiments.shared_env_steps
   ppo_epochs: 3               # chosen on the validation episodes (README, "Training settings"): with
                               # ~5-6k decisions per agent per update, HARL's 5 epochs did no better at
                               # ~1.2x the run's cost; used for actors and critic
@@ -141,7 +151,10 @@ training:                     # HAPPO / D-HAPPO (model.md §10); HARL's HAPPO de
   gae_lambda: 0.95            # HARL default
   entropy_coef: 0.01          # HARL default; times the entropy of an agent's joint action (sum over its
                               # active task slots), as its log-prob is the sum over those slots
-  actor_lr: 5.0e-4            # model.md §10: Fig. 4b's best (Table II's 1e-4 is the grid's low end)
+  actor_lr: 1.0e-3            # chosen on the validation episodes (README, "Training settings"): from the
+                              # paper observation HAPPO reached its plateau in about half the env-steps of
+                              # 5e-4 (Fig. 4b's best; Table II's 1e-4 is the grid's low end), D-HAPPO as
+                              # fast as with 5e-4; 2e-3 slowed D-HAPPO
   critic_lr: 5.0e-4           # HARL default
   hidden: 128                 # model.md §10
   activation: tanh            # model.md §10
@@ -157,7 +170,7 @@ training:                     # HAPPO / D-HAPPO (model.md §10); HARL's HAPPO de
                               # the per-slot ratios. With 5 epochs x minibatch 128 the joint ratios of
                               # ~15 slots drift far from 1 and the factor M of a few samples explodes
   checkpoint_every_updates: 2 # and at the end; atomic writes; a rerun resumes from the checkpoint
-  eval_every_updates: 2       # and at the end: the deterministic policy on the validation episodes
+  eval_every_updates: 3       # and at the end: the deterministic policy on the validation episodes
                               # (evaluation.validation_seed, evaluation.episodes) -> curve.csv val_*
                               # columns, what Fig. 4 and the convergence claims read (0: none)
   torch_threads: 1            # torch.set_num_threads: the nets are small, 2 threads gain nothing on 2 cores
@@ -189,7 +202,12 @@ experiments:                  # what the pipeline trains (lain/experiments.py)
                               # is what lets every policy train to its plateau within the default
                               # budget (README, Budgets). setting: one policy per setting (the
                               # paper's reading; the paper profile)
-  fig4_variants: [act_relu, act_sigmoid, act_selu, act_leaky_relu, lr_1e-4, lr_1e-3, lr_5e-3,
+  shared_env_steps: 24000     # env-steps of a policy trained over several settings (the six-UAV policy, over
+                              # its ten in turn: 80 updates, eight per setting): on its default setting's
+                              # validation episodes D-HAPPO was at its plateau from ~20k (README, Learners)
+  derived_env_steps: 3000     # env-steps of a run on the derived features (train_derived): at the plateau
+                              # after 1-3 updates (README, Learners)
+  fig4_variants: [act_relu, act_sigmoid, act_selu, act_leaky_relu, lr_1e-4, lr_5e-4, lr_5e-3,
                   hid_64, hid_256, hid_512, hid_1024, lat_8, lat_16, lat_64, lat_128]
   fig4:                       # Fig. 4: D-HAPPO on the default setting, one change each (model.md §11)
     act_relu: {panel: activation, overrides: {training.activation: relu}}
@@ -197,7 +215,7 @@ experiments:                  # what the pipeline trains (lain/experiments.py)
     act_selu: {panel: activation, overrides: {training.activation: selu}}
     act_leaky_relu: {panel: activation, overrides: {training.activation: leaky_relu}}
     lr_1e-4: {panel: actor_lr, overrides: {training.actor_lr: 1.0e-4}}
-    lr_1e-3: {panel: actor_lr, overrides: {training.actor_lr: 1.0e-3}}
+    lr_5e-4: {panel: actor_lr, overrides: {training.actor_lr: 5.0e-4}}
     lr_5e-3: {panel: actor_lr, overrides: {training.actor_lr: 5.0e-3}}
     hid_64: {panel: hidden, overrides: {training.hidden: 64}}
     hid_256: {panel: hidden, overrides: {training.hidden: 256}}
@@ -215,20 +233,24 @@ profiles:                     # dotted overrides; `make repro PROFILE=smoke` sel
     experiments.fig4_variants: [act_relu, lat_16]
     training.n_envs: 4
     training.total_env_steps: 800
+    experiments.shared_env_steps: 800
+    experiments.derived_env_steps: 800
     training.checkpoint_every_updates: 1
     training.eval_every_updates: 1
     sweeps.fig5.values: [2, 6]
     sweeps.fig6.values: [1.1]
     sweeps.fig7.values: [1.8e7]
-  default:                    # what `make repro` runs: sized to fit 75 min on 2 cores (README, Budgets)
-    # Fig. 4 without hidden 512 and 1024: at ~10x and ~30x a default run's cost here (measured:
-    # 3 hid_512 runs at 32k env-steps took 19 min) they alone would take ~25 of the 75 min.
-    experiments.fig4_variants: [act_relu, act_sigmoid, act_selu, act_leaky_relu, lr_1e-4, lr_1e-3,
-                                lr_5e-3, hid_64, hid_256, lat_8, lat_16, lat_64, lat_128]
+  default:                    # what `make repro` runs: sized to fit 90 min on 2 cores (README, Budgets)
+    # Fig. 4 without hidden 512 and 1024 (~10x and ~30x a default run's cost) and without the
+    # SELU and leaky-ReLU activations: Fig. 4's 12 runs x 3 seeds are already ~half of the
+    # pipeline's time (a D-HAPPO run on one setting: ~130 s here). The paper profile runs them.
+    experiments.fig4_variants: [act_relu, act_sigmoid, lr_1e-4, lr_5e-4, lr_5e-3, hid_64, hid_256,
+                                lat_8, lat_16, lat_64, lat_128]
   paper:                      # the paper's budget: 4M env-steps per run, 5 seeds (weeks on 2 cores)
     training.n_envs: 32
     training.total_env_steps: 4000000
     training.checkpoint_every_updates: 20
+    experiments.shared_env_steps: 4000000
     experiments.seeds: [0, 1, 2, 3, 4]
     evaluation.episodes: 32
     experiments.policy_per: setting

@@ -26,12 +26,11 @@ seeds:
 - 1
 - 2
 fig4_variants:
+- default
 - act_relu
 - act_sigmoid
-- act_selu
-- act_leaky_relu
 - lr_1e-4
-- lr_1e-3
+- lr_5e-4
 - lr_5e-3
 - hid_64
 - hid_256

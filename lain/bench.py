@@ -159,6 +159,8 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=None, help="learn: env-steps per run")
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="learn: seeds")
     ap.add_argument("--workers", type=int, default=2, help="learn: runs side by side")
+    ap.add_argument("--alone", action="store_true",
+                    help="learn: train on the default setting alone (as Fig. 4's runs)")
     ap.add_argument("--method", action="append", choices=["happo", "dhappo"],
                     help="train, learn: one learner (repeatable; default both)")
     ap.add_argument("--reference", action="store_true",
@@ -189,7 +191,7 @@ def main(argv=None) -> int:
                      updates=args.updates)
     elif args.what == "learn":
         from lain.marl.learn_bench import bench_learn
-        result = bench_learn(methods=tuple(args.method or ("happo", "dhappo")),
+        result = bench_learn(alone=args.alone, methods=tuple(args.method or ("happo", "dhappo")),
                              seeds=tuple(args.seeds), steps=args.steps, workers=args.workers,
                              overrides=overrides)
     else:

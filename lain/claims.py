@@ -499,30 +499,44 @@ def fastest_part(curves: dict[str, list[pd.DataFrame]], members: list[str],
     return Part(name, decisive.verdict, f"{decisive.name}: {decisive.reason}")
 
 
-# (panel, claim, paper, the variants the paper finds best, a note on what is not judged)
+# (panel, claim, paper, the values the paper finds best, a note on what is not judged)
 FIG4_CLAIMS = (
-    ("activation", "Fig. 4a: tanh and ReLU rewards", "near 50, best", ("dhappo", "act_relu"),
+    ("activation", "Fig. 4a: tanh and ReLU rewards", "near 50, best", ("tanh", "relu"),
      "the level (near 50) is not comparable: the reward's scale depends on alpha, gamma and the "
-     "load; 'dhappo' is tanh"),
-    ("actor_lr", "Fig. 4b: best actor learning rate", "5e-4", ("dhappo",),
-     "'dhappo' is the default (tanh, 5e-4, 128, latent 32)"),
-    ("hidden", "Fig. 4c: best hidden size", "128 / 256", ("dhappo", "hid_256"),
-     "'dhappo' is hidden 128"),
+     "load"),
+    ("actor_lr", "Fig. 4b: best actor learning rate", "5e-4", ("0.0005",), ""),
+    ("hidden", "Fig. 4c: best hidden size", "128 / 256", ("128", "256"), ""),
 )
+FIG4_FASTEST = ("latent_dim", "Fig. 4d: fastest latent dimensions", "32 / 64", ("32", "64"))
 
 
-def fig4_claims(curves: dict[str, list[pd.DataFrame]], panels: dict[str, list[str]],
+def _with_value(members: dict[str, str], values: tuple[str, ...]) -> tuple[str, ...]:
+    """The panel's runs that set one of `values` (members: run -> the value it sets)."""
+    return tuple(m for m, v in members.items() if v in values)
+
+
+def _named(members: dict[str, str]) -> str:
+    return ", ".join(f"{m} = {v}" for m, v in members.items())
+
+
+def fig4_claims(curves: dict[str, list[pd.DataFrame]], panels: dict[str, dict[str, str]],
                 fig4: pd.DataFrame | None) -> list[Claim]:
-    """Fig. 4's orderings. "Best" on the test episodes, from each variant's final checkpoint
+    """Fig. 4's orderings. "Best" on the test episodes, from each run's final checkpoint
     (results/fig4.csv: episodes no training setting was chosen on); "fastest" on the validation
-    curves, the only record of how fast a run got there."""
+    curves, the only record of how fast a run got there. panels: {panel: {run: its value}}."""
     out = []
-    for panel, claim, paper, claimed, note in FIG4_CLAIMS:
-        members = panels.get(panel, [])
-        part = best_part(fig4, members, claimed, "best on the test episodes")
-        out.append(_claim(claim, paper, _panel_values(fig4, members), [part], note))
-    members = panels.get("latent_dim", [])
-    part = fastest_part(curves, members, ("dhappo", "lat_64"), "fastest (validation curves)")
+    for panel, claim, paper, values, note in FIG4_CLAIMS:
+        members = panels.get(panel, {})
+        part = best_part(fig4, list(members), _with_value(members, values),
+                         "best on the test episodes")
+        absent = [v for v in values if v not in members.values()]
+        out.append(_claim(claim, paper, _panel_values(fig4, list(members)), [part],
+                          "; ".join(x for x in (note, _named(members), absent and
+                                                f"not run: {', '.join(absent)}") if x)))
+    panel, claim, paper, values = FIG4_FASTEST
+    members = panels.get(panel, {})
+    part = fastest_part(curves, list(members), _with_value(members, values),
+                        "fastest (validation curves)")
     run = [m for m in members if curves.get(m)]
     ours = "n/a"
     if run:
@@ -530,17 +544,18 @@ def fig4_claims(curves: dict[str, list[pd.DataFrame]], panels: dict[str, list[st
         ours = f"steps to {REWARD(target)}: " + ", ".join(
             f"{m} {STEPS.pm(Interval.of([steps_to(c, target, rising)[0] for c in curves[m]]))}"
             for m in run)
-    out.append(_claim("Fig. 4d: fastest latent dimensions", "32 / 64", ours,
-                      [part], "'dhappo' is latent 32; speed is read on the validation curves "
-                      "(only the final checkpoint is kept for the test episodes)"))
+    out.append(_claim(claim, paper, ours, [part],
+                      f"{_named(members)}; speed is read on the validation curves (only the "
+                      "final checkpoint is kept for the test episodes)"))
     return out
 
 
 def curve_claims(curves: dict[str, list[pd.DataFrame]], panels: dict[str, list[str]],
                  fig4: pd.DataFrame | None = None) -> list[Claim]:
-    """curves: group name -> curves over seeds ("happo", "dhappo", and Fig. 4 variant names);
-    panels: Fig. 4 panel -> the variant names in it (with "dhappo" as its default member);
-    fig4: the variants on the test episodes (lain.experiments.fig4_results)."""
+    """curves: group name -> curves over seeds ("happo", "dhappo", and Fig. 4's runs: "default"
+    and the variant names); panels: Fig. 4 panel -> {run: the value it sets}
+    (lain.experiments.curve_groups); fig4: the runs on the test episodes
+    (lain.experiments.fig4_results)."""
     return [_convergence(curves)] + fig4_claims(curves, panels, fig4)
 
 
@@ -627,6 +642,45 @@ def learners_table(results: dict[str, pd.DataFrame], metric: str = "completion_r
                 row[f"{name}: verdict"] = verdict
             row["better"] = better or "n/a"
             rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def observation_table(results: dict[str, pd.DataFrame], derived: pd.DataFrame | None,
+                      metric: str = "completion_ratio") -> pd.DataFrame:
+    """At the default setting, on the test episodes every method plays there: each learner as
+    trained (the paper observation) and on the derived per-task features (`<name>-derived`,
+    lain.experiments.evaluate_derived), mean ± the 95% interval over training seeds; each
+    minus the better yardstick and minus obs-rule (paired on the episodes), and the paper
+    observation minus the derived features, seed by seed; each difference with its verdict
+    against 0. Empty without the default setting's results."""
+    here = [df[df.setting == "default"] for df in results.values()
+            if df is not None and "setting" in df and (df.setting == "default").any()]
+    if not here:
+        return pd.DataFrame()
+    df = here[0]
+    x = float(df.x.iloc[0])
+    if derived is not None and len(derived):
+        df = pd.concat([df, derived.assign(x=x)], ignore_index=True)
+    better = better_yardstick(df, x, metric)
+    rows = []
+    for method in ("dhappo", "happo", "dhappo-derived", "happo-derived"):
+        if _rows(df, method, x).empty:
+            continue
+        row = {"learner": method, "completion": POINTS.pm(level(_rows(df, method, x), metric))}
+        pairs = [(f"- {better or 'better'}", better), ("- obs-rule", "obs-rule")]
+        if method.endswith("-derived"):
+            pairs.append(("paper - derived", None))
+        for name, other in pairs:
+            if name == "paper - derived":
+                base = method.removesuffix("-derived")
+                iv, verdict = point_difference(df, x, base, method, metric)
+            elif other is None or _rows(df, other, x).empty:
+                iv, verdict = Interval.of([]), NOT_COMPARABLE
+            else:
+                iv, verdict = point_difference(df, x, method, other, metric)
+            row[name] = POINTS.pm(iv, True)
+            row[f"{name}: verdict"] = verdict
+        rows.append(row)
     return pd.DataFrame(rows)
 
 

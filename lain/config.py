@@ -280,6 +280,10 @@ class Experiments(Strict):
     fig4: dict[str, Variant] = Field(default_factory=dict)
     fig4_variants: tuple[str, ...] = ()                  # which fig4 entries the profile trains
     parallel_runs: int = Field(default=1, ge=1)          # Fig. 4 seeds trained at once
+    # env-steps of a policy trained over several settings (lain.experiments.policy_params)
+    shared_env_steps: int = Field(default=3000, ge=1)
+    # env-steps of a run on the derived per-task features (the train_derived stage)
+    derived_env_steps: int = Field(default=3000, ge=1)
     # setting: one policy per setting of Figs. 5-7; uav_count: one policy per number of UAVs
     # (the only setting key that changes the observation and action sizes), trained over every
     # setting with that count (lain.experiments.policy_settings)

@@ -114,14 +114,39 @@ def setting_params(params: Params, setting: str) -> Params:
     return params.sweep_setting(sweep, float(value))
 
 
+FIG4_DEFAULT = "default"   # Fig. 4's run of the default D-HAPPO, trained as its variants are
+
+
+def fig4_runs(params: Params) -> list[str]:
+    """The Fig. 4 runs of the profile: its default D-HAPPO first, then every variant."""
+    return [FIG4_DEFAULT, *params.experiments.fig4_variants]
+
+
 def variant_params(params: Params, variant: str) -> Params:
-    """Params of one Fig. 4 variant (training overrides on the default setting)."""
+    """Params of one Fig. 4 run: D-HAPPO on the default setting, trained on it alone (for
+    training.total_env_steps), with the variant's training overrides (none for `default`)."""
     fig4 = params.experiments.fig4
-    if variant == "default":
-        return params
-    if variant not in fig4:
+    if variant != FIG4_DEFAULT and variant not in fig4:
         raise ConfigError(f"variant: unknown {variant!r}; allowed: default, {', '.join(fig4)}")
-    return with_overrides(params, fig4[variant].overrides)
+    return with_overrides(params, {} if variant == FIG4_DEFAULT else fig4[variant].overrides)
+
+
+def policy_params(params: Params, policy: str) -> Params:
+    """Params of one policy's train runs: its setting's, for training.total_env_steps when it
+    is trained on that setting alone, or experiments.shared_env_steps when it is trained over
+    several (one policy per UAV count: the six-UAV policy, over ten settings in turn)."""
+    p = setting_params(params, policy)
+    if len(policy_settings(params, policy)) > 1:
+        p = with_overrides(p, {"training.total_env_steps": params.experiments.shared_env_steps})
+    return p
+
+
+def derived_params(params: Params) -> Params:
+    """Params of a run on the derived per-task features (the train_derived stage): the default
+    policy's, training.observation derived, for experiments.derived_env_steps env-steps."""
+    return with_overrides(policy_params(params, "default"),
+                          {"training.observation": "derived",
+                           "training.total_env_steps": params.experiments.derived_env_steps})
 
 
 def profile_content(profile: str, params_path: str | Path = "params.yaml") -> dict:
@@ -130,7 +155,7 @@ def profile_content(profile: str, params_path: str | Path = "params.yaml") -> di
     params = load_params(params_path, profile=profile)
     return {"profile": profile, "settings": settings(params), "policies": policies(params),
             "seeds": list(params.experiments.seeds),
-            "fig4_variants": list(params.experiments.fig4_variants),
+            "fig4_variants": fig4_runs(params),
             "points": {k: {"sweep": p["sweep"], "setting": p["setting"], "policy": p["policy"]}
                        for k, p in points(params).items()}}
 
@@ -177,32 +202,33 @@ def _curves(folder: Path, seeds) -> list:
 
 
 def curve_groups(params: Params, models_dir: str | Path = MODELS):
-    """Training curves over seeds: {"happo": [...], "dhappo": [...], <variant>: [...]} at the
-    default setting, and the Fig. 4 panels: {panel: ["dhappo", <variants of the panel>]}."""
+    """Training curves over seeds at the default setting: {"happo": [...], "dhappo": [...],
+    "<learner>-derived": [...]} (models/<method>/default), and Fig. 4's runs by name ("default"
+    and the variants: models/fig4/<name>); and the Fig. 4 panels: {panel: {run: the value it
+    sets, e.g. "relu"}}, the default run first in every panel."""
     models = Path(models_dir)
     seeds = params.experiments.seeds
     from lain.methods import names
     curves = {m: _curves(models / m / "default", seeds) for m in sorted(names("learned"))}
-    panels: dict[str, list[str]] = {p: ["dhappo"] for p in PANEL_KEY}
-    for v in params.experiments.fig4_variants:
-        curves[v] = _curves(models / "fig4" / v, seeds)
-        panels[params.experiments.fig4[v].panel].append(v)
+    panels: dict[str, dict[str, str]] = {p: {} for p in PANEL_KEY}
+    for run in fig4_runs(params):
+        curves[run] = _curves(models / "fig4" / run, seeds)
+        where = PANEL_KEY if run == FIG4_DEFAULT else (params.experiments.fig4[run].panel,)
+        for panel in where:
+            panels[panel][run] = _panel_value(variant_params(params, run), panel)
     return curves, panels
+
+
+def _panel_value(run_params: Params, panel: str) -> str:
+    v = getattr(run_params.training, PANEL_KEY[panel])
+    return v if isinstance(v, str) else f"{v:g}"
 
 
 def fig4_groups(params: Params, models_dir: str | Path = MODELS) -> dict:
     """{panel: {label: curves over seeds}}, labels being the varied value (e.g. "relu")."""
     curves, panels = curve_groups(params, models_dir)
-    out = {}
-    for panel, members in panels.items():
-        key = PANEL_KEY[panel]
-        groups = {}
-        for m in members:
-            p = params if m == "dhappo" else variant_params(params, m)
-            groups[f"{getattr(p.training, key):g}" if key != "activation"
-                   else p.training.activation] = curves[m]
-        out[panel] = groups
-    return out
+    return {panel: {label: curves[run] for run, label in members.items()}
+            for panel, members in panels.items()}
 
 
 def setting_value(params: Params, sweep: str, setting: str) -> float:
@@ -265,8 +291,9 @@ FIG4_RESULTS = "fig4.csv"
 def evaluate_fig4(params: Params, models_dir: str | Path = MODELS,
                   require_checkpoints: bool = True):
     """Fig. 4's runs on the default setting's test episodes (evaluation.seed, .episodes), from
-    each run's final checkpoint: the default D-HAPPO (method "dhappo") and every variant of the
-    profile (method = the variant's name), one block of rows per training seed (`train_seed`).
+    each run's final checkpoint: its default D-HAPPO (method "default") and every variant of
+    the profile (method = the variant's name), one block of rows per training seed
+    (`train_seed`).
     What Fig. 4's claims are judged on: the validation episodes chose the training settings."""
     import pandas as pd
 
@@ -274,8 +301,7 @@ def evaluate_fig4(params: Params, models_dir: str | Path = MODELS,
 
     ev = params.evaluation
     models = Path(models_dir)
-    runs = {"dhappo": models / "dhappo" / policy_of(params, "default")}
-    runs.update({v: models / "fig4" / v for v in params.experiments.fig4_variants})
+    runs = {v: models / "fig4" / v for v in fig4_runs(params)}
     frames = []
     for name, folder in runs.items():
         for seed in params.experiments.seeds:
@@ -290,6 +316,42 @@ def evaluate_fig4(params: Params, models_dir: str | Path = MODELS,
         return pd.DataFrame(columns=["method", "train_seed", "env", "episode", "episode_reward",
                                      "completion_ratio"])
     return pd.concat(frames, ignore_index=True)
+
+
+DERIVED = ("happo-derived", "dhappo-derived")   # lain.methods: the learners on derived features
+DERIVED_RESULTS = "derived.csv"
+
+
+def evaluate_derived(params: Params, models_dir: str | Path = MODELS,
+                     require_checkpoints: bool = True):
+    """The learners trained on the derived features (models/<method>-derived/default/<seed>,
+    trained as the default policy is) on the default setting's test episodes, the episodes
+    every method of Figs. 5-7 plays there: what the learners table compares them on."""
+    import pandas as pd
+
+    from lain.evaluate import evaluate
+    ev = params.evaluation
+    frames = []
+    for name in DERIVED:
+        for seed in params.experiments.seeds:
+            ckpt = Path(models_dir) / name / "default" / str(seed) / "checkpoint.pt"
+            if not ckpt.exists():
+                if require_checkpoints:
+                    raise FileNotFoundError(f"evaluate_derived: no checkpoint {ckpt}")
+                continue
+            frames.append(evaluate(name, params, ev.episodes, ev.seed, checkpoint=ckpt)
+                          .assign(train_seed=seed, setting="default"))
+    if not frames:
+        return pd.DataFrame(columns=["method", "train_seed", "env", "episode",
+                                     "completion_ratio"])
+    return pd.concat(frames, ignore_index=True)
+
+
+def derived_results(results_dir: str | Path = "results"):
+    """results/derived.csv (the evaluate_derived stage), or None where it is absent."""
+    import pandas as pd
+    f = Path(results_dir) / DERIVED_RESULTS
+    return pd.read_csv(f) if f.exists() else None
 
 
 def fig4_results(results_dir: str | Path = "results"):

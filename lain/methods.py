@@ -7,7 +7,8 @@ timescale) and an offloader factory `(params, seed) -> offloader`, an offloader 
 no factory: their offloader comes from a checkpoint (lain.marl.load_policy). Adding a method to
 Figs. 5-7 is one `register(Method(..., in_figures=True))`; its label and style come with it.
 
-Kinds: "baseline" (the paper's comparisons), "learned" (HAPPO, D-HAPPO), "reference" (not a
+Kinds: "baseline" (the paper's comparisons), "learned" (HAPPO, D-HAPPO, and both on the
+derived features: `<name>-derived`, their checkpoints under models/<name>-derived), "reference" (not a
 competitor: the centralised coordinated greedy, and the LP upper bound, which is a line drawn
 from the coordinated greedy's episodes, not a method to run), "sanity" (state-blind or fixed
 policies for calibration and as yardsticks).
@@ -101,6 +102,10 @@ def _fixed(offloader: Offloader) -> Callable[[Params, int], Offloader]:
 for _m in (
     Method("dhappo", "learned", "D-HAPPO (proposed)", "tab:red", "o", "-", in_figures=True),
     Method("happo", "learned", "HAPPO", "tab:blue", "s", "-", in_figures=True),
+    # The learners on the derived per-task features (training.observation: derived), trained as
+    # the default six-UAV policy is and evaluated at the default setting only (model.md §10).
+    Method("dhappo-derived", "learned", "D-HAPPO (derived features)", "lightcoral", "o", "--"),
+    Method("happo-derived", "learned", "HAPPO (derived features)", "lightsteelblue", "s", "--"),
     Method("lb-rbo", "baseline", "LB-RBO", "tab:green", "^", "-", "lb-rbo",
            _fixed(bl.lb_rbo_offloader), in_figures=True),
     Method("mu-so", "baseline", "MU-SO", "tab:purple", "v", "-", "mu-so", _mu_so,

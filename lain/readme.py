@@ -144,14 +144,16 @@ class Report:
     claims: pd.DataFrame
     flattening: pd.DataFrame
     learners: pd.DataFrame
+    observations: pd.DataFrame
     results: dict
     claims_md: str
     block: str
 
 
 def claims_markdown(profile: str, table: pd.DataFrame, flat: pd.DataFrame,
-                    learners: pd.DataFrame) -> str:
-    """figures/claims.md: the claims, the budget's flattening check, the learners table."""
+                    learners: pd.DataFrame, observations: pd.DataFrame | None = None) -> str:
+    """figures/claims.md: the claims, the budget's flattening check, the learners table, and
+    the learners under either observation at the default setting."""
     yardsticks = ", ".join(label(m) for m in cl.YARDSTICKS)
     return (
         f"Profile `{profile}`.\n\n" + table.to_markdown(index=False) + "\n\n"
@@ -172,19 +174,28 @@ def claims_markdown(profile: str, table: pd.DataFrame, flat: pd.DataFrame,
         "and for a learner ± the 95% interval over training seeds; paired differences on the "
         "same episodes over training seeds (learner against learner seed by seed), in points, "
         "each with its verdict against 0; `better` is the better of the yardsticks run "
-        f"({yardsticks}) at that point.\n\n" + learners.to_markdown(index=False) + "\n")
+        f"({yardsticks}) at that point.\n\n" + learners.to_markdown(index=False) + "\n"
+        + ("" if observations is None or observations.empty else
+           "\nWhat each observation gives, at the default setting (test episodes): the learners as "
+           "trained (the paper observation: raw rates, distances, queues, CPU speeds, the task) "
+           "and trained the same way on the derived per-task features (`-derived`: the upload "
+           "at the share, slack, admissibility, energy per destination, what obs-rule reads); "
+           "completion in points, paired differences over training seeds, each with its verdict "
+           "against 0.\n\n" + observations.to_markdown(index=False) + "\n"))
 
 
 def build(params: Params, profile: str, results_dir: str | Path = "results",
           models_dir: str | Path = "models") -> Report:
     """Everything the report stage writes, from results/ and the curves in models/."""
-    from lain.experiments import curve_groups, fig4_results, sweep_results
+    from lain.experiments import curve_groups, derived_results, fig4_results, sweep_results
     results = {s: sweep_results(params, s, results_dir) for s in params.sweeps}
     curves, panels = curve_groups(params, models_dir)
     table = cl.claims_table(cl.sweep_claims(results)
                             + cl.curve_claims(curves, panels, fig4_results(results_dir)))
     flat, learners = cl.flattening(curves), cl.learners_table(results)
-    return Report(table, flat, learners, results, claims_markdown(profile, table, flat, learners),
+    observations = cl.observation_table(results, derived_results(results_dir))
+    return Report(table, flat, learners, observations, results,
+                  claims_markdown(profile, table, flat, learners, observations),
                   results_block(params, profile, results, table))
 
 

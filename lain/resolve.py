@@ -11,7 +11,9 @@ before any later stage removes its outputs. Otherwise OUT_DIR gets the resolved 
     settings/<setting>.json  scenario and training of one setting (its evaluate stages)
     policies/<policy>.json   what one policy's train stages read: the validation scenario,
                              training, and the settings and scenarios it is trained over
-    variants/<variant>.json  the same for one Fig. 4 variant (the default policy), with seeds
+    variants/<run>.json      the same for one Fig. 4 run (its default D-HAPPO or a variant:
+                             the default setting alone), with seeds
+    derived.json             the same for the runs on the derived features (train_derived)
     points/<point>.json      one sweep point: sweep, setting, x, policy (its evaluate stage)
 
 A file whose content does not change keeps its hash, so changing one sweep value reruns only
@@ -34,8 +36,9 @@ from pathlib import Path
 import yaml
 
 from lain.config import ConfigError, Params, load_params
-from lain.experiments import (points, policies, policy_settings, profile_content, setting_params,
-                              settings, training_scenarios, variant_params, write_profile)
+from lain.experiments import (derived_params, fig4_runs, points, policies, policy_params,
+                              policy_settings, profile_content, setting_params, settings,
+                              training_scenarios, variant_params, write_profile)
 
 SECTIONS = ("scenario", "training", "baselines", "evaluation", "experiments")
 
@@ -55,12 +58,15 @@ def resolved_files(params: Params) -> dict[str, str]:
         files[f"settings/{setting}.json"] = _dump({k: p[k] for k in ("scenario", "training")})
     for policy in policies(params):
         files[f"policies/{policy}.json"] = _dump(
-            _policy_record(params, policy, setting_params(params, policy)))
+            _policy_record(params, policy, policy_params(params, policy)))
     seeds = list(params.experiments.seeds)
-    for variant in params.experiments.fig4_variants:
-        files[f"variants/{variant}.json"] = _dump(
-            {**_policy_record(params, "default", variant_params(params, variant)),
-             "seeds": seeds})
+    for run in fig4_runs(params):             # D-HAPPO on the default setting alone
+        p = variant_params(params, run).model_dump(mode="json")
+        files[f"variants/{run}.json"] = _dump(
+            {"scenario": p["scenario"], "training": p["training"], "settings": ["default"],
+             "training_scenarios": [p["scenario"]], "seeds": seeds})
+    files["derived.json"] = _dump({**_policy_record(params, "default", derived_params(params)),
+                                   "seeds": seeds})
     files.update({f"points/{name}.json": _dump(point) for name, point in points(params).items()})
     return files
 

@@ -313,7 +313,7 @@ def test_fig4_differences_are_paired_by_seed():
 
 
 # --- Fig. 4 on the test episodes ----------------------------------------------------------------
-LR = {"actor_lr": ["dhappo", "lr_1e-4", "lr_1e-3"]}
+LR = {"actor_lr": {"dhappo": "0.0005", "lr_1e-4": "0.0001", "lr_1e-3": "0.001"}}
 
 
 def fig4(values):
@@ -356,19 +356,19 @@ def test_best_of_a_panel_missing():
 
 
 def test_fig4a_needs_tanh_and_relu_each_ahead_and_fig4c_notes_what_was_not_run():
-    act = {"activation": ["dhappo", "act_relu", "act_sigmoid"]}
+    act = {"activation": {"dhappo": "tanh", "act_relu": "relu", "act_sigmoid": "sigmoid"}}
     ok = {"dhappo": [110, 111, 109], "act_relu": [108, 109, 107], "act_sigmoid": [100] * 3}
     c = fig4_claim(ok, act, "Fig. 4a")
     assert c.verdict == "confirmed" and "not comparable" in c.reason   # the level is not judged
     tied = {**ok, "act_relu": [100, 101, 99]}
     assert fig4_claim(tied, act, "Fig. 4a").verdict == "tie"
-    hid = {"hidden": ["dhappo", "hid_64"]}
+    hid = {"hidden": {"dhappo": "128", "hid_64": "64"}}
     c = fig4_claim({"dhappo": [110, 111, 109], "hid_64": [100] * 3}, hid, "Fig. 4c")
-    assert c.verdict == "confirmed" and "not run: hid_256" in c.reason
+    assert c.verdict == "confirmed" and "not run: 256" in c.reason
 
 
 def test_fig4d_fastest_is_read_on_the_curves():
-    lat = {"latent_dim": ["dhappo", "lat_8", "lat_64"]}
+    lat = {"latent_dim": {"dhappo": "32", "lat_8": "8", "lat_64": "64"}}
     c = fig4_claim(None, lat, "Fig. 4d", {"dhappo": curves(FAST), "lat_64": curves(FAST),
                                           "lat_8": curves(SLOW)})
     assert c.verdict == "confirmed", c.reason
@@ -480,3 +480,25 @@ def test_table2_by_hand(params):
     assert t.loc["P_fly", "this run"] == f"{p.scenario.hover_power_w:.4g}"
     assert list(t.unit[["f_c", "B", "d", "c"]]) == ["GHz", "MHz", "Mbit", "cycles/bit"]
     assert len(t) == 14
+
+
+def test_the_observation_table_pairs_each_observation_on_the_default_episodes():
+    """At the default setting: paper and derived learners against the better yardstick and
+    obs-rule on the same episodes, and paper minus derived seed by seed."""
+    df = point(6, {"dhappo": [0.92, 0.925, 0.93], "happo": [0.88, 0.89, 0.90],
+                   "lb-rbo": 0.75, "random-mix": 0.80, "obs-rule": 0.89}).assign(
+        setting="default", sweep="fig5")
+    derived = point(6, {"dhappo-derived": [0.90, 0.905, 0.91],
+                        "happo-derived": [0.80, 0.81, 0.82]}).drop(columns="x")
+    t = cl.observation_table({"fig5": df}, derived).set_index("learner")
+    assert list(t.index) == ["dhappo", "happo", "dhappo-derived", "happo-derived"]
+    assert t.loc["dhappo", "- obs-rule"] == f"+3.5 ± {100 * T2 * 0.005 / np.sqrt(3):.1f}"
+    assert t.loc["dhappo", "- obs-rule: verdict"] == "confirmed"
+    assert t.loc["happo", "- obs-rule: verdict"] == "tie"
+    assert t.loc["dhappo-derived", "paper - derived"] == "+2.0 ± 0.0"
+    assert t.loc["dhappo-derived", "paper - derived: verdict"] == "confirmed"
+    assert t.loc["happo-derived", "paper - derived: verdict"] == "confirmed"
+    assert t.loc["happo-derived", "- obs-rule: verdict"] == "not confirmed"
+    assert "paper - derived" not in t.loc["dhappo"].dropna().index
+    assert cl.observation_table({"fig5": df}, None).learner.tolist() == ["dhappo", "happo"]
+    assert cl.observation_table({"fig5": df.assign(setting="fig5_4")}, derived).empty

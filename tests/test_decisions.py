@@ -209,3 +209,62 @@ def test_a_task_policy_checkpoint_plays_as_an_offloader(params, tmp_path):
     m = evaluate("happo", p, episodes=ev.episodes, seed=ev.validation_seed,
                  checkpoint=res.checkpoint)
     assert m.completion_ratio.mean() == pytest.approx(res.curve().val_completion_ratio.iloc[-1])
+
+
+def test_the_paper_observation_holds_the_raw_quantities_by_hand(params):
+    """One UAV, two tasks, the paper observation (paper_layout): per destination the link's
+    rate alone on its band, the distance, the node's compute queue and uploads admitted so far,
+    its CPU speed and kind; the task, the UAV's position and its area's waiting tasks; nothing
+    of the env's completion formulas. Then the critic's paper state, by hand too."""
+    from lain.decisions import PAPER_DEST_FEATURES, paper_layout, paper_state_layout
+    from lain.env import RATE_REF, SIZE_REF
+    sc = small(params, **{"scenario.n_uavs": 1, "scenario.k_pull": 2,
+                          "scenario.areas": WHOLE_REGION,
+                          "scenario.task.deadline_slots_min": 4,
+                          "scenario.task.deadline_slots_max": 4})
+    env = BatchedEnv(sc, n_envs=1, seed=1, assigner="nearest")
+    env.reset()
+    d = SlotDecisions(env)
+    L, F = paper_layout(env.n_dest, 1), len(PAPER_DEST_FEATURES)
+    v = env.slot_view()
+    bits, (x, y) = v.bits[0, 0], env.pos[0, 0]
+    tbs = sc.tbs[0]
+    dist = np.sqrt((x - tbs.x) ** 2 + (y - tbs.y) ** 2 + (30.0 - tbs.height) ** 2)
+    rate = sc.channel.bandwidth_hz * spectral_efficiency(0.5, ground_gain(dist, -50.0),
+                                                         dbm_to_w(-114.0))
+    serve = bits[0] * sc.task.cycles_per_bit / sc.cpu.tbs_hz
+
+    def row(obs, dest):
+        return dict(zip(PAPER_DEST_FEATURES, obs[0, 0, L["dest"]][dest * F:(dest + 1) * F]))
+
+    obs0, allowed, active = d.observe_paper(0)
+    assert active[0, 0] and allowed[0, 0].all()
+    tbs0 = row(obs0, 1)                                   # action 1 = TBS 0 (one UAV)
+    assert tbs0["rate"] == pytest.approx(rate / RATE_REF, rel=1e-6)
+    assert tbs0["distance"] == pytest.approx(dist / sc.region_m, rel=1e-6)
+    assert tbs0["queue"] == 0.0 and tbs0["uploads"] == 0.0 and tbs0["cpu"] == 3.0
+    assert tbs0["is_tbs"] == 1.0 and tbs0["usable"] == 1.0
+    local = row(obs0, 0)
+    assert local["rate"] == local["distance"] == 0.0 and local["cpu"] == 2.0
+    assert row(obs0, 3)["cpu"] == 4.0 and row(obs0, 3)["is_abs"] == 1.0
+    o = obs0[0, 0]
+    np.testing.assert_allclose(o[L["task"]], [1.0, bits[0] / SIZE_REF, 1.0], rtol=1e-6)
+    np.testing.assert_allclose(o[L["position"]], [x / sc.region_m, y / sc.region_m], rtol=1e-6)
+    assert o[L["area_waiting"]][0] == pytest.approx(v.area_waiting[0, 0] / 2)
+    state = d.state_paper(0)
+    S = paper_state_layout(env.n_nodes, env.n_dest, 1)
+    assert state.shape == (1, S["time"].stop)
+    np.testing.assert_allclose(state[0, S["node_cpu"]], [2.0, 3.0, 3.0, 4.0])
+    assert d.admit(0, np.array([[1]]))[0, 0]               # task 0 to TBS 0: admitted
+    obs1, _, _ = d.observe_paper(1)
+    after = row(obs1, 1)
+    assert after["queue"] == pytest.approx(serve, rel=1e-5)   # W / tau, tau = 1 s
+    assert after["uploads"] == pytest.approx(1 / 2)           # one upload admitted / k_pull
+    assert after["rate"] == tbs0["rate"] and row(obs1, 0)["queue"] == 0.0
+    state1 = d.state_paper(1)
+    assert state1[0, S["node_queue"]][1] == pytest.approx(serve, rel=1e-5)
+    assert state1[0, S["node_uploads"]][1] == pytest.approx(0.5)
+    assert state1[0, S["substep"]][0] == pytest.approx(0.5)
+    # no derived quantity: the upload time at the share, the slack and admissibility are
+    # not features of the paper observation
+    assert not {"upload", "slack", "admissible", "energy"} & set(PAPER_DEST_FEATURES)

@@ -69,7 +69,8 @@ def test_deterministic_acting_is_the_reference_acting(params, method):
 def test_logits_match_the_torch_actors(params, method, activation):
     """The packed actors' logits (every agent, a few rows at once) against StackedActors on
     random observations: equal up to float32 rounding (here 2e-5 of the logits' scale)."""
-    p = with_overrides(params, {**SMALL, "training.activation": activation})
+    p = with_overrides(params, {**SMALL, "training.activation": activation,
+                                "training.observation": "derived"})
     runner = Runner(method, p, 1)
     with torch.no_grad():
         for a in runner.algo.actors:
@@ -128,6 +129,15 @@ def test_slot_draws_are_one_block_per_slot():
     np.testing.assert_array_equal(u, torch.rand(4, 2, 3, generator=g2).numpy())
     z, v = slot_draws(None, 4, 2, 3, 8, True)
     assert not z.any() and not v.any()
+
+
+def test_actors_for_another_observation_are_refused(params):
+    p = with_overrides(params, {**SMALL, "training.observation": "paper"})
+    runner = Runner("happo", p, 0)
+    env = runner.make_env(0)
+    env.reset()
+    with pytest.raises(ValueError, match="derived observation of this scenario"):
+        decide_tasks(Acting(runner.algo.actors, True), "derived", env, None, True)
 
 
 def test_packing_needs_a_dest_head(params):

@@ -15,12 +15,15 @@ METRICS = ["completion_ratio", "avg_latency_s", "energy_efficiency_bit_per_j", "
 
 
 def test_registry_is_complete_and_styled():
-    assert set(names("learned")) == {"happo", "dhappo"}
+    assert set(names("learned")) == {"happo", "dhappo", "happo-derived", "dhappo-derived"}
+    assert {"happo", "dhappo"} <= set(figure_methods())           # the derived ones are not
+    assert not {"happo-derived", "dhappo-derived"} & set(figure_methods())
     assert {"gm-sp", "mu-so", "lb-rbo"} <= set(names("baseline"))
     for name in figure_methods():
         m = get(name)
         assert m.label and m.color and m.linestyle
-    assert [m for m in names() if get(m).needs_checkpoint] == ["dhappo", "happo"]
+    assert [m for m in names() if get(m).needs_checkpoint] == ["dhappo", "happo",
+                                                                "dhappo-derived", "happo-derived"]
     with pytest.raises(ValueError, match="allowed: .*lb-rbo"):
         get("nope")
     with pytest.raises(ValueError, match="reference line"):

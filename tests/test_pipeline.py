@@ -79,11 +79,11 @@ def _changed_stages(cwd: Path) -> set[str]:
     # a UAV count has its own policy: only its runs and point
     ("    sweeps.fig5.values: [2, 6]\n", "    sweeps.fig5.values: [4, 6]\n",
      {"train@happo-fig5_4-0", "train@dhappo-fig5_4-0", "evaluate@fig5-4", "fig@fig5"}),
-    # a task size is played by the six-UAV policy, trained over it: that policy and the Fig. 4
-    # variants (trained as it is) rerun
+    # a task size is played by the six-UAV policy, trained over it: that policy and the runs on
+    # the derived features (trained as it is) rerun; Fig. 4 trains on the default setting alone
     ("    sweeps.fig6.values: [1.1]\n", "    sweeps.fig6.values: [0.9]\n",
-     {"train@happo-default-0", "train@dhappo-default-0", "train_fig4@act_relu",
-      "train_fig4@lat_16", "evaluate@fig6-0.9", "fig@fig6"}),
+     {"train@happo-default-0", "train@dhappo-default-0", "train_derived@happo-0",
+      "train_derived@dhappo-0", "evaluate@fig6-0.9", "fig@fig6"}),
 ])
 def test_one_changed_sweep_value_reruns_only_what_depends_on_it(smoke, old, new, stale):
     params, profile = smoke / "params.yaml", smoke / "profile.yaml"

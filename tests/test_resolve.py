@@ -37,9 +37,20 @@ def test_every_setting_variant_and_point_has_its_file(params):
     assert {sc["task"]["size_mean_mbit"] for sc in six["training_scenarios"]} == \
         {0.3, 0.5, 0.7, 0.75, 0.9, 1.1}
     assert six["scenario"] == json.loads(files["settings/default.json"])["scenario"]
-    assert variant["training_scenarios"] == six["training_scenarios"]
+    # a Fig. 4 run (its default or a variant): D-HAPPO on the default setting alone, for its
+    # own budget; the runs on the derived features: trained as the six-UAV policy, derived
+    assert variant["training_scenarios"] == [six["scenario"]]
+    assert variant["training"]["total_env_steps"] == params.training.total_env_steps
+    assert six["training"]["total_env_steps"] == params.experiments.shared_env_steps
+    base = json.loads(files["variants/default.json"])
+    assert base["training"] == {**variant["training"], "hidden": params.training.hidden}
+    derived = json.loads(files["derived.json"])
+    assert derived["training_scenarios"] == six["training_scenarios"]
+    assert derived["training"]["observation"] == "derived"
+    assert derived["training"]["total_env_steps"] == params.experiments.derived_env_steps
     two = json.loads(files["policies/fig5_2.json"])
     assert two["settings"] == ["fig5_2"] and two["training_scenarios"] == [two["scenario"]]
+    assert two["training"]["total_env_steps"] == params.training.total_env_steps  # one setting
     assert "profiles" not in json.loads(files["params.json"])
 
 
@@ -54,9 +65,9 @@ def test_changing_one_sweep_value_changes_only_its_files(params):
            "points/fig6-1.1.json", "points/fig6-1.3.json"}
     per_setting = with_overrides(params, {"experiments.policy_per": "setting"})
     assert changed_by(per_setting) == own | {"policies/fig6_1.1.json", "policies/fig6_1.3.json"}
-    # per UAV count the six-UAV policy trains over the task sizes, and Fig. 4 trains like it
-    variants = {f"variants/{v}.json" for v in params.experiments.fig4_variants}
-    assert changed_by(params) == own | {"policies/default.json"} | variants
+    # per UAV count the six-UAV policy trains over the task sizes, and the runs on the derived
+    # features train like it; Fig. 4 trains on the default setting alone: unchanged
+    assert changed_by(params) == own | {"policies/default.json", "derived.json"}
 
 
 def test_a_training_change_reaches_every_run_but_no_point(params):

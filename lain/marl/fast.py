@@ -364,6 +364,10 @@ def decide_slot_fast(d: SlotDecisions, packed: PackedActors, observation: str,
         raise ValueError(f"observation: must be one of {OBSERVATIONS}, got {observation!r}")
     v, E, U, D, K, J = d.view, d.E, d.U, d.D, d.K, d.n_substeps
     obs_dim = layout_of(observation, D, U)["agent"].stop
+    if packed.w1.shape[1] != obs_dim or packed.w1.shape[0] != U:
+        raise ValueError(f"decide_slot_fast: actors for {packed.w1.shape[0]} agents and "
+                         f"{packed.w1.shape[1]} inputs, but the {observation} observation of "
+                         f"this scenario has {U} agents and {obs_dim} inputs")
     N = d.work.shape[1]
     state_dim = (paper_state_layout(N, D, U)["time"].stop if observation == "paper"
                  else U * obs_dim + 2 * N)

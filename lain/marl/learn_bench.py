@@ -44,13 +44,16 @@ def steps_to(curve, level: float, column: str = "val_completion_ratio") -> float
     return float(curve.env_steps.iloc[hit[0]]) if hit.size else float("nan")
 
 
-def _train_timed(method: str, params: Params, seed: int, out_dir: Path
+def _train_timed(method: str, params: Params, seed: int, out_dir: Path, alone: bool
                  ) -> tuple[float, float, object]:
-    from lain.experiments import training_scenarios
+    """One run as the pipeline trains it: the default policy (policy_params, over its
+    settings), or with `alone` on the default setting alone, as a Fig. 4 run."""
+    from lain.experiments import policy_params, training_scenarios, variant_params
     from lain.marl import train
+    run = variant_params(params, "default") if alone else policy_params(params, "default")
     t0, c0 = time.perf_counter(), time.process_time()
-    res = train(method, params, seed, out_dir, progress=False,
-                scenarios=training_scenarios(params, "default"))
+    res = train(method, run, seed, out_dir, progress=False,
+                scenarios=[run.scenario] if alone else training_scenarios(params, "default"))
     return time.perf_counter() - t0, time.process_time() - c0, res.curve()
 
 
@@ -61,8 +64,10 @@ def _median(v):
 
 def bench_learn(methods=("happo", "dhappo"), seeds=(0, 1, 2), steps: int | None = None,
                 workers: int = 2, params: Params | None = None,
-                overrides: dict | None = None) -> dict:
+                overrides: dict | None = None, alone: bool = False) -> dict:
     """Train every (method, seed) with validation after every update; see the module docstring.
+    `steps`: the env-steps of every run (default: what the pipeline gives it); `alone`: on the
+    default setting alone, as Fig. 4's runs train, instead of the default policy.
     Returns {"bench", "machine", "settings", "references", "rows", "medians", "curves"}
     (curves: per "method/seed", the validation completion against env-steps)."""
     import os
@@ -73,7 +78,7 @@ def bench_learn(methods=("happo", "dhappo"), seeds=(0, 1, 2), steps: int | None 
     over = {"training.eval_every_updates": 1, "training.torch_threads": 1,
             "training.checkpoint_every_updates": 10 ** 6, **(overrides or {})}
     if steps is not None:
-        over["training.total_env_steps"] = int(steps)
+        over["training.total_env_steps"] = over["experiments.shared_env_steps"] = int(steps)
     p = with_overrides(p, over)
     ev = p.evaluation
     refs = {m: float(evaluate(m, p, ev.episodes, ev.validation_seed).completion_ratio.mean())
@@ -85,11 +90,11 @@ def bench_learn(methods=("happo", "dhappo"), seeds=(0, 1, 2), steps: int | None 
     with tempfile.TemporaryDirectory() as tmp:
         if workers > 1:
             with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
-                futures = [pool.submit(_train_timed, m, p, s, Path(tmp) / m / str(s))
+                futures = [pool.submit(_train_timed, m, p, s, Path(tmp) / m / str(s), alone)
                            for m, s in jobs]
                 done = [f.result() for f in futures]
         else:
-            done = [_train_timed(m, p, s, Path(tmp) / m / str(s)) for m, s in jobs]
+            done = [_train_timed(m, p, s, Path(tmp) / m / str(s), alone) for m, s in jobs]
     rows, curves = [], {}
     for (m, s), (wall, cpu, curve) in zip(jobs, done):
         curves[f"{m}/{s}"] = {"env_steps": curve.env_steps.tolist(),
@@ -114,10 +119,13 @@ def bench_learn(methods=("happo", "dhappo"), seeds=(0, 1, 2), steps: int | None 
                         **{k: _median([r[k] for r in mine]) for k in mine[0]
                            if k not in ("method", "seed")}})
     cfg = p.training
-    settings = (f"default policy (experiments.policy_per {p.experiments.policy_per}), "
-                f"{cfg.total_env_steps} env-steps per run, n_envs {cfg.n_envs}, "
+    who = ("the default setting alone (as Fig. 4's runs)" if alone else
+           f"default policy (experiments.policy_per {p.experiments.policy_per})")
+    n_steps = int(curves[next(iter(curves))]["env_steps"][-1]) if curves else 0
+    settings = (f"{who}, {n_steps} env-steps per run, n_envs {cfg.n_envs}, "
                 f"minibatch {cfg.minibatch_size}, {cfg.ppo_epochs} epochs, validation on "
-                f"{ev.episodes} episodes of seed {ev.validation_seed} after every update, "
+                f"{ev.episodes} episodes of seed {ev.validation_seed} every "
+                f"{cfg.eval_every_updates} update(s), "
                 f"{workers} run(s) at once")
     machine = f"{platform.machine()}, {os.cpu_count()} cpu, load {os.getloadavg()[0]:.2f}"
     return {"bench": "learn", "machine": machine, "settings": settings, "references": refs,

@@ -55,7 +55,7 @@ EnvFactory = Callable[[int], Any]      # update index -> a BatchedEnv-like objec
 # (tested), so that "same code" means the same to dvc and to a resumed run. config.py is not in
 # it: what it decides reaches a run through the params in its identity.
 TRAINING_CODE = ("marl", "env.py", "world.py", "channel.py", "energy.py", "auction.py",
-                 "assigners.py", "decisions.py", "experiments.py")
+                 "assigners.py", "decisions.py", "decision_kernels.py", "experiments.py")
 # What train() does with a checkpoint in out_dir it cannot simply continue (see train()).
 FOREIGN = ("raise", "restart")
 
