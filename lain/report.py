@@ -28,7 +28,8 @@ def table2(params: Params) -> pd.DataFrame:
         ("f_u, f_b, f_h", (2, 3, 4), (sc.cpu.uav_hz / 1e9, sc.cpu.tbs_hz / 1e9,
                                       sc.cpu.abs_hz / 1e9), "GHz", ""),
         ("kappa_u", (1e-28,), (sc.cpu.kappa_uav,), "", ""),
-        ("Learning rate", (1e-4,), (tr.actor_lr,), "", "actor; model.md §10 takes Fig. 4b's best"),
+        ("Learning rate", (1e-4,), (tr.actor_lr,), "",
+         "actor; chosen on the validation episodes (model.md §10)"),
         ("Batch size", (128,), (tr.minibatch_size,), "", "PPO minibatch"),
     ]
     fmt = lambda v: ", ".join(f"{x:.4g}" for x in v)
