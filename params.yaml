@@ -94,8 +94,8 @@ baselines:                    # set once from the paper's wording (Sec. V), neve
                               # destination with the best linear score over the derived per-task features
                               # (DEST_FEATURES); weights = the candidate with the best mean completion on the
                               # validation episodes of the same setting, never the test episodes. The whole
-                              # search (103 candidates, 5 batches) measured 48 s at the default setting (16
-                              # episodes, 2 shared cores), run once per evaluate stage
+                              # search (103 candidates, 5 batches) takes ~17 s at the default setting (16
+                              # episodes, compiled; 48 s in numpy), run once per evaluate stage
     random_candidates: 20     # random unit directions scored in one batch beside the 3 hand rules: at the
                               # default setting the best start was one of them (0.888 vs 0.883, validation)
     rounds: 4                 # coordinate refinement around the best, 20 candidates a round (every weight but
@@ -135,7 +135,7 @@ training:                     # HAPPO / D-HAPPO (model.md §10); HARL's HAPPO de
   total_env_steps: 10500      # env-steps of a run trained on one setting (one = one slot of one episode):
                               # 35 updates; the Fig. 5 policies and every Fig. 4 run. Chosen with `python
                               # -m lain.bench learn` on the validation episodes so that every run is at
-                              # its plateau (D-HAPPO's from ~8k; README, Learners). A policy trained over
+                              # its plateau (HAPPO's from ~7k, D-HAPPO's from ~6-8k; README, Learners). A policy trained over
                               # several settings: experiments.shared_env_steps
   ppo_epochs: 3               # chosen on the validation episodes (README, "Training settings"): with
                               # ~5-6k decisions per agent per update, HARL's 5 epochs did no better at
