@@ -78,14 +78,18 @@ def test_interrupted_train_stage_resumes_from_its_checkpoint(tmp_path):
     # enough that Ctrl-C lands mid-run (on SIGINT papermill shuts the kernel down, gracefully
     # first: a run with only seconds left may finish meanwhile)
     steps = 4000
-    work = scratch_copy(tmp_path / "work", edit=lambda text: text.replace(
-        "    training.total_env_steps: 800\n", f"    training.total_env_steps: {steps}\n", 1))
+    # the stage trains the six-UAV policy, over several settings: experiments.shared_env_steps
+    edit = "    experiments.shared_env_steps: 800\n"
+    work = scratch_copy(tmp_path / "work", edit=lambda text: (
+        text.replace(edit, f"    experiments.shared_env_steps: {steps}\n", 1) if edit in text
+        else pytest.fail(f"params.yaml's smoke profile has no line {edit!r}")))
     assert STAGE in _dvc(work, "stage", "list").stdout
     from lain.config import load_params
-    from lain.experiments import setting_params, training_scenarios
+    from lain.experiments import policy_params, training_scenarios
     from lain.marl.checkpoint import CheckpointError, read_checkpoint
     smoke = load_params(work / "params.yaml", profile="smoke")
-    params, scenarios = setting_params(smoke, "default"), training_scenarios(smoke, "default")
+    params, scenarios = policy_params(smoke, "default"), training_scenarios(smoke, "default")
+    assert params.training.total_env_steps == steps
     n_updates = steps // (params.training.n_envs * params.scenario.slots)
     assert n_updates == 10 and params.training.checkpoint_every_updates == 1
 
