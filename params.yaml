@@ -240,10 +240,10 @@ profiles:                     # dotted overrides; `make repro PROFILE=smoke` sel
     sweeps.fig5.values: [2, 6]
     sweeps.fig6.values: [1.1]
     sweeps.fig7.values: [1.8e7]
-  default:                    # what `make repro` runs: sized to fit 90 min on 2 cores (README, Budgets)
+  default:                    # what `make repro` runs: ~1.5 h on 2 cores of the faster machine, 4-5 h on the slower (README, Budgets)
     # Fig. 4 without hidden 512 and 1024 (~10x and ~30x a default run's cost) and without the
     # SELU and leaky-ReLU activations: Fig. 4's 12 runs x 3 seeds are already ~half of the
-    # pipeline's time (a D-HAPPO run on one setting: ~130 s here). The paper profile runs them.
+    # pipeline's time (a D-HAPPO run on one setting: ~130 s on the faster machine). The paper profile runs them.
     experiments.fig4_variants: [act_relu, act_sigmoid, lr_1e-4, lr_5e-4, lr_5e-3, hid_64, hid_256,
                                 lat_8, lat_16, lat_64, lat_128]
   paper:                      # the paper's budget: 4M env-steps per run, 5 seeds (weeks on 2 cores)
