@@ -17,8 +17,9 @@ import torch
 
 from lain.config import load_params, with_overrides
 from lain.marl import CheckpointError, load_policy, train, train_seeds
-from lain.marl.actors import (DiffusionActor, MLPActor, StackedActors, act_all, log_prob_and_entropy,
-                              masked_probs, sample_actions, slot_log_prob_and_entropy)
+from lain.marl.actors import (DiffusionActor, MLPActor, StackedActors, Tanh, act_all,
+                              log_prob_and_entropy, masked_probs, sample_actions,
+                              slot_log_prob_and_entropy)
 from lain.marl.buffer import gae
 from lain.marl.happo import AgentBatch, agent_ratio, happo_actor_loss, next_factor
 from lain.marl.train import Runner
@@ -282,6 +283,26 @@ def test_log_prob_and_entropy_match_torch_categorical():
     ref = torch.distributions.Categorical(logits=torch.where(allowed, logits, -1e9).transpose(1, 2))
     torch.testing.assert_close(taken, ref.log_prob(a), rtol=1e-5, atol=1e-5)
     torch.testing.assert_close(ent, ref.entropy(), rtol=1e-5, atol=1e-5)
+
+
+def test_tanh_is_tanh_within_float32_rounding_and_its_gradient_is_one_minus_y_squared():
+    x = torch.linspace(-12.0, 12.0, 200_001)
+    exact = torch.tanh(x.double())
+    assert (Tanh()(x).double() - exact).abs().max() < 2.5e-7
+    # by hand: tanh(0.5) = 0.46211716, d/dx = 1 - 0.46211716^2 = 0.78644773
+    v = torch.tensor([0.5, 0.0, -20.0], requires_grad=True)
+    y = Tanh()(v)
+    y.sum().backward()
+    assert y.detach().tolist() == pytest.approx([0.46211716, 0.0, -1.0], abs=2e-7)
+    assert v.grad.tolist() == pytest.approx([0.78644773, 1.0, 0.0], abs=2e-7)
+    assert torch.autograd.gradcheck(Tanh(), (torch.randn(50, 3, dtype=torch.float64,
+                                                         requires_grad=True),))
+    # no parameters: a checkpoint made with torch's nn.Tanh loads into it
+    old = torch.nn.Sequential(torch.nn.Linear(3, 4), torch.nn.Tanh())
+    new = torch.nn.Sequential(torch.nn.Linear(3, 4), Tanh())
+    new.load_state_dict(old.state_dict())
+    q = torch.randn(8, 3)
+    assert torch.allclose(new(q), old(q), atol=2.5e-7, rtol=0)
 
 
 def test_masked_categorical_gradient_is_exact():
