@@ -27,8 +27,7 @@ __all__ = ["ActorOut", "MLPActor", "DiffusionActor", "SlotHead", "DestHead", "ma
            "masked_probs",
            "slot_log_prob_and_entropy", "log_prob_and_entropy", "sample_actions", "act_all",
            "StackedActors",
-           "vp_alpha_bar"]
-
+           "vp_alpha_bar", "Tanh", "ACTIVATIONS"]
 
 
 class _TanhBySigmoid(torch.autograd.Function):
