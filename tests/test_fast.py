@@ -11,7 +11,7 @@ from lain.config import load_params, with_overrides
 from lain.decisions import SlotDecisions
 from lain.marl.acting import Acting, decide_tasks
 from lain.marl.actors import ACTIVATIONS, StackedActors
-from lain.marl.fast import _activate, _tanh, pack_actors, slot_draws
+from lain.marl.fast import GEMM_ROWS, _activate, _dense, _tanh, pack_actors, slot_draws
 from lain.marl.train import Runner
 
 SMALL = {"scenario.n_uavs": 4, "scenario.slots": 12, "scenario.epoch_slots": 6,
@@ -99,6 +99,21 @@ def test_logits_match_the_torch_actors(params, method, activation):
     scale = np.abs(want).max()
     assert scale > 0.1
     np.testing.assert_allclose(got, want, atol=2e-5 * scale, rtol=0)
+
+
+@pytest.mark.parametrize("rows", [1, 3, GEMM_ROWS, GEMM_ROWS + 1, 40])
+def test_dense_is_x_times_w_plus_b_by_row_and_by_block(rows):
+    """A gemv per row up to GEMM_ROWS rows, one gemm above: the same product either way."""
+    rng = np.random.default_rng(rows)
+    x, w, b = (rng.standard_normal(s).astype(np.float32) for s in ((rows, 37), (37, 20), 20))
+    out = np.full((rows, 20), np.nan, np.float32)
+    _dense(x, w, b, out)
+    np.testing.assert_allclose(out, x.astype(np.float64) @ w + b, atol=2e-5, rtol=0)
+    # by hand: [1, 2] @ [[1, 0], [0, 3]] + [0.5, -1] = [1.5, 5]
+    one = np.empty((1, 2), np.float32)
+    _dense(np.array([[1, 2]], np.float32), np.array([[1, 0], [0, 3]], np.float32),
+           np.array([0.5, -1], np.float32), one)
+    assert one.tolist() == [[1.5, 5.0]]
 
 
 def test_the_fast_tanh_is_tanh_within_float32_rounding():

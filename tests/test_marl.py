@@ -22,6 +22,7 @@ from lain.marl.actors import (DiffusionActor, MLPActor, StackedActors, Tanh, act
                               slot_log_prob_and_entropy)
 from lain.marl.buffer import gae
 from lain.marl.happo import AgentBatch, agent_ratio, happo_actor_loss, next_factor
+from lain.marl.tanh import tanh_scalar
 from lain.marl.train import Runner
 
 METHODS = ("happo", "dhappo")
@@ -288,7 +289,16 @@ def test_log_prob_and_entropy_match_torch_categorical():
 def test_tanh_is_tanh_within_float32_rounding_and_its_gradient_is_one_minus_y_squared():
     x = torch.linspace(-12.0, 12.0, 200_001)
     exact = torch.tanh(x.double())
-    assert (Tanh()(x).double() - exact).abs().max() < 2.5e-7
+    assert (Tanh()(x).double() - exact).abs().max() < 4e-7
+    # the acting fast path's function, element for element (within the last bit: the
+    # vectorised loop may contract multiply-adds where the scalar call does not)
+    np.testing.assert_array_max_ulp(
+        Tanh()(x[::97]).numpy(), np.array([tanh_scalar(v) for v in x[::97].numpy()], np.float32),
+        maxulp=1)
+    # non-contiguous input; other dtypes through torch's own tanh
+    w = torch.randn(6, 8)
+    assert torch.equal(Tanh()(w.t()), Tanh()(w.t().contiguous()))
+    assert torch.equal(Tanh()(w.double()), torch.tanh(w.double()))
     # by hand: tanh(0.5) = 0.46211716, d/dx = 1 - 0.46211716^2 = 0.78644773
     v = torch.tensor([0.5, 0.0, -20.0], requires_grad=True)
     y = Tanh()(v)

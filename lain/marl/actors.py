@@ -23,37 +23,13 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor, nn
 
+from lain.marl.tanh import Tanh   # the actors' tanh: training and acting compute the same
+
 __all__ = ["ActorOut", "MLPActor", "DiffusionActor", "SlotHead", "DestHead", "make_actor",
            "masked_probs",
            "slot_log_prob_and_entropy", "log_prob_and_entropy", "sample_actions", "act_all",
            "StackedActors",
            "vp_alpha_bar", "Tanh", "ACTIVATIONS"]
-
-
-class _TanhBySigmoid(torch.autograd.Function):
-    """tanh(x) = 2 sigmoid(2x) - 1 (within float32 rounding: |error| < 2.5e-7), backward
-    through tanh's own derivative 1 - y^2."""
-
-    @staticmethod
-    def forward(ctx, x: Tensor) -> Tensor:
-        y = torch.sigmoid(x * 2).mul_(2).sub_(1)
-        ctx.save_for_backward(y)
-        return y
-
-    @staticmethod
-    def backward(ctx, grad: Tensor) -> Tensor:
-        (y,) = ctx.saved_tensors
-        return torch.ops.aten.tanh_backward(grad, y)
-
-
-class Tanh(nn.Module):
-    """The tanh activation. torch's CPU tanh runs ~3.5x slower than its sigmoid on AVX2
-    machines (1.3 ms against 0.36 ms for 300k floats, one thread): it was a quarter of
-    D-HAPPO's update there. Same function, same (absent) parameters: checkpoints made with
-    nn.Tanh load unchanged."""
-
-    def forward(self, x: Tensor) -> Tensor:
-        return _TanhBySigmoid.apply(x)
 
 
 ACTIVATIONS = {"tanh": Tanh, "relu": nn.ReLU, "sigmoid": nn.Sigmoid, "selu": nn.SELU,

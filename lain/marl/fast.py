@@ -26,6 +26,7 @@ from numba import njit
 from lain.decision_kernels import EXACT, admit, observe, scalars, state_paper
 from lain.decisions import CLIP, OBSERVATIONS, SlotDecisions, layout_of, paper_state_layout
 from lain.marl.actors import ACTIVATIONS, LOGIT_BOUND, DiffusionActor
+from lain.marl.tanh import tanh_scalar as _tanh   # the one the torch actors train with
 
 __all__ = ["PackedActors", "pack_actors", "slot_draws", "decide_slot_fast"]
 
@@ -128,25 +129,8 @@ def slot_draws(generator: torch.Generator | None, n_substeps: int, n_envs: int, 
 # as lain.decisions): they must agree bit for bit.
 ACTOR = dict(cache=True, fastmath=True, error_model="numpy")
 
-# tanh(x) = x P(x^2) / Q(x^2) on [-c, c], saturated outside (the rational approximation of
-# Eigen's float tanh): |error| < 4e-7 against the exact tanh, like torch's within float32
-# rounding, and vectorisable, where a call to libm's tanhf per element is not.
-_TANH_C = np.float32(7.99881172180175781)
-_P13, _P11, _P9, _P7, _P5, _P3, _P1 = (np.float32(c) for c in (
-    -2.76076847742355e-16, 2.00018790482477e-13, -8.60467152213735e-11, 5.12229709037114e-08,
-    1.48572235717979e-05, 6.37261928875436e-04, 4.89352455891786e-03))
-_Q6, _Q4, _Q2, _Q0 = (np.float32(c) for c in (
-    1.19825839466702e-06, 1.18534705686654e-04, 2.26843463243900e-03, 4.89352518554385e-03))
 _HALF, _ONE, _TWO = np.float32(0.5), np.float32(1.0), np.float32(2.0)
 _SELU_A, _SELU_S = np.float32(1.6732632423543772), np.float32(1.0507009873554805)
-
-
-@njit(**ACTOR)
-def _tanh(v):
-    v = min(max(v, -_TANH_C), _TANH_C)
-    v2 = v * v
-    p = ((((((_P13 * v2 + _P11) * v2 + _P9) * v2 + _P7) * v2 + _P5) * v2 + _P3) * v2 + _P1) * v
-    return p / (((_Q6 * v2 + _Q4) * v2 + _Q2) * v2 + _Q0)
 
 
 @njit(**ACTOR)
@@ -174,11 +158,26 @@ def _activate(x, code):
             f[i] = v if v >= 0 else np.float32(0.01) * v
 
 
+GEMM_ROWS = 16   # above this many rows one matrix product, below it one per row
+
+
+@njit(**ACTOR)
+def _matmul(x, w, out):
+    """out = x @ w for rows x (M, n), w (n, m), by BLAS. A sub-step has a few rows per agent
+    (one per episode that has a task there), and at 2-3 rows OpenBLAS's gemm, which repacks
+    the weights on every call, took 4-6x longer than a gemv per row (15 against 2.8 us for
+    3 x 128 by 128 on this project's machine B); from ~27 rows on the two cost the same."""
+    if x.shape[0] > GEMM_ROWS:
+        np.dot(x, w, out)
+    else:
+        for r in range(x.shape[0]):
+            np.dot(x[r], w, out[r])
+
+
 @njit(**ACTOR)
 def _dense(x, w, b, out):
-    """out = x @ w + b for rows x (M, n), w (n, m), by BLAS (the rows share each weight load;
-    even at these sizes BLAS beats a compiled loop)."""
-    np.dot(x, w, out)
+    """out = x @ w + b for rows x (M, n), w (n, m) (_matmul)."""
+    _matmul(x, w, out)
     for r in range(out.shape[0]):
         for i in range(out.shape[1]):
             out[r, i] += b[i]
@@ -244,7 +243,7 @@ def _logits(M, p, u, n_dest, n_feat, scratch, logits):
             for r in range(M):
                 for k in range(cond.shape[1]):
                     ct[r, k] = cond[r, k] + p.time_h[u, i, k]
-            np.dot(z, p.d_z[u], h)
+            _matmul(z, p.d_z[u], h)
             for r in range(M):
                 for k in range(h.shape[1]):
                     h[r, k] += ct[r, k]
