@@ -26,7 +26,7 @@ from numba import njit
 from lain.decision_kernels import EXACT, admit, observe, scalars, state_paper
 from lain.decisions import CLIP, OBSERVATIONS, SlotDecisions, layout_of, paper_state_layout
 from lain.marl.actors import ACTIVATIONS, LOGIT_BOUND, DiffusionActor
-from lain.marl.tanh import tanh_scalar as _tanh   # the one the torch actors train with
+from lain.marl.tanh import tanh_into, tanh_scalar as _tanh   # the torch actors' own
 
 __all__ = ["PackedActors", "pack_actors", "slot_draws", "decide_slot_fast"]
 
@@ -139,8 +139,7 @@ def _activate(x, code):
     definitions; sigmoid and SELU's exp through tanh: e^x = (1 + t) / (1 - t), t = tanh(x/2))."""
     f = x.reshape(-1)
     if code == 0:
-        for i in range(f.size):
-            f[i] = _tanh(f[i])
+        tanh_into(f, f)
     elif code == 1:
         for i in range(f.size):
             f[i] = max(f[i], np.float32(0.0))

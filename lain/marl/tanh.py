@@ -20,9 +20,8 @@ __all__ = ["Tanh", "tanh_scalar", "tanh_into"]
 KERNEL = dict(cache=True, fastmath=True, error_model="numpy")
 
 # tanh(x) = x P(x^2) / Q(x^2) on [-c, c], saturated outside (the rational approximation of
-# Eigen's float tanh): |error| < 4e-7 against the exact tanh (3.1e-7 the largest
-# measured), like torch's within float32
-# rounding, and vectorisable, where a call to libm's tanhf per element is not.
+# Eigen's float tanh): |error| < 4e-7 against the exact tanh (3.1e-7 the largest measured),
+# like torch's within float32 rounding, and vectorisable, where libm's tanhf per element is not.
 _TANH_C = np.float32(7.99881172180175781)
 _P13, _P11, _P9, _P7, _P5, _P3, _P1 = (np.float32(c) for c in (
     -2.76076847742355e-16, 2.00018790482477e-13, -8.60467152213735e-11, 5.12229709037114e-08,
