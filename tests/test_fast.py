@@ -11,7 +11,8 @@ from lain.config import load_params, with_overrides
 from lain.decisions import SlotDecisions
 from lain.marl.acting import Acting, decide_tasks
 from lain.marl.actors import ACTIVATIONS, StackedActors
-from lain.marl.fast import GEMM_ROWS, _activate, _dense, _tanh, pack_actors, slot_draws
+from lain.marl.fast import (GEMM_ROWS, NONE, _activate, _dense, _tanh, pack_actors,
+                             slot_draws)
 from lain.marl.train import Runner
 
 SMALL = {"scenario.n_uavs": 4, "scenario.slots": 12, "scenario.epoch_slots": 6,
@@ -67,10 +68,11 @@ def test_deterministic_acting_is_the_reference_acting(params, method):
 @pytest.mark.parametrize("activation", list(ACTIVATIONS))
 @pytest.mark.parametrize("method", ["happo", "dhappo"])
 def test_logits_match_the_torch_actors(params, method, activation):
-    """The packed actors' logits (every agent, a few rows at once) against StackedActors on
-    random observations: equal up to float32 rounding (here 2e-5 of the logits' scale)."""
+    """The packed actors' logits (every agent, six rows at once: four through the transposed
+    weights, two by gemv) against StackedActors on random observations: equal up to float32
+    rounding (here 2e-5 of the logits' scale)."""
     p = with_overrides(params, {**SMALL, "training.activation": activation,
-                                "training.observation": "derived"})
+                                "training.observation": "derived", "training.n_envs": 6})
     runner = Runner(method, p, 1)
     with torch.no_grad():
         for a in runner.algo.actors:
@@ -101,18 +103,25 @@ def test_logits_match_the_torch_actors(params, method, activation):
     np.testing.assert_allclose(got, want, atol=2e-5 * scale, rtol=0)
 
 
-@pytest.mark.parametrize("rows", [1, 3, GEMM_ROWS, GEMM_ROWS + 1, 40])
-def test_dense_is_x_times_w_plus_b_by_row_and_by_block(rows):
-    """A gemv per row up to GEMM_ROWS rows, one gemm above: the same product either way."""
+@pytest.mark.parametrize("rows", [1, 3, 4, 7, GEMM_ROWS, GEMM_ROWS + 1, 40])
+@pytest.mark.parametrize("transposed", [False, True])
+def test_dense_is_x_times_w_plus_b_by_row_and_by_block(rows, transposed):
+    """A gemv per row, four rows at a time through w.T (when given), one gemm above
+    GEMM_ROWS: the same product every way."""
     rng = np.random.default_rng(rows)
     x, w, b = (rng.standard_normal(s).astype(np.float32) for s in ((rows, 37), (37, 20), 20))
+    wt = np.ascontiguousarray(w.T) if transposed else NONE
     out = np.full((rows, 20), np.nan, np.float32)
-    _dense(x, w, b, out)
+    _dense(x, w, wt, b, out)
     np.testing.assert_allclose(out, x.astype(np.float64) @ w + b, atol=2e-5, rtol=0)
-    # by hand: [1, 2] @ [[1, 0], [0, 3]] + [0.5, -1] = [1.5, 5]
+    # by hand: [1, 2] @ [[1, 0], [0, 3]] + [0.5, -1] = [1.5, 5], row by row and four at once
+    w = np.array([[1, 0], [0, 3]], np.float32)
+    four = np.empty((4, 2), np.float32)
+    _dense(np.tile(np.array([1, 2], np.float32), (4, 1)), w, np.ascontiguousarray(w.T),
+           np.array([0.5, -1], np.float32), four)
+    assert four.tolist() == [[1.5, 5.0]] * 4
     one = np.empty((1, 2), np.float32)
-    _dense(np.array([[1, 2]], np.float32), np.array([[1, 0], [0, 3]], np.float32),
-           np.array([0.5, -1], np.float32), one)
+    _dense(np.array([[1, 2]], np.float32), w, NONE, np.array([0.5, -1], np.float32), one)
     assert one.tolist() == [[1.5, 5.0]]
 
 

@@ -137,6 +137,23 @@ def test_first_minibatch_ratio_is_exactly_one(base_params, method):
 
 
 @pytest.mark.parametrize("method", METHODS)
+def test_evaluation_in_chunks_is_the_whole_batch_at_once(base_params, method, monkeypatch):
+    """HAPPO.evaluate runs EVAL_CHUNK samples at a time: in order, none lost, the same values."""
+    import lain.marl.happo as happo
+    r, ro = runner_and_rollout(tiny(base_params), method)
+    b = AgentBatch.of(ro, 0)
+    whole = r.algo.evaluate(0, b)
+    monkeypatch.setattr(happo, "EVAL_CHUNK", 7)
+    assert len(b) > 7 and len(b) % 7
+    chunked = r.algo.evaluate(0, b)
+    torch.testing.assert_close(chunked[0], whole[0], rtol=0, atol=1e-6)
+    if method == "dhappo":
+        torch.testing.assert_close(chunked[1], whole[1], rtol=0, atol=1e-6)
+    else:
+        assert chunked[1] is None and whole[1] is None
+
+
+@pytest.mark.parametrize("method", METHODS)
 def test_rollout_log_probs_match_update_evaluation(base_params, method):
     """The logits the rollout sampled from are those the update evaluates (same stored noise),
     up to float rounding of a different batch size."""

@@ -26,7 +26,7 @@ from numba import njit
 from lain.decision_kernels import EXACT, admit, observe, scalars, state_paper
 from lain.decisions import CLIP, OBSERVATIONS, SlotDecisions, layout_of, paper_state_layout
 from lain.marl.actors import ACTIVATIONS, LOGIT_BOUND, DiffusionActor
-from lain.marl.tanh import tanh_into, tanh_scalar as _tanh   # the torch actors' own
+from lain.marl.tanh import tanh_in_place, tanh_scalar as _tanh   # the torch actors' own
 
 __all__ = ["PackedActors", "pack_actors", "slot_draws", "decide_slot_fast"]
 
@@ -35,8 +35,9 @@ ACT_CODE = {name: i for i, name in enumerate(ACTIVATIONS)}   # tanh relu sigmoid
 
 class PackedActors(NamedTuple):
     """Every agent's actor as float32 numpy arrays stacked over agents (leading axis U); a
-    Linear's weight is stored transposed (in, out). The MLP actor leaves the diffusion arrays
-    empty. A snapshot: pack again after the weights change."""
+    Linear's weight is stored transposed (in, out), and the layers with `hidden` inputs
+    (`*_t`) also as torch keeps it (out, in), for four rows at a time (_matmul). The MLP actor leaves
+    the diffusion arrays empty. A snapshot: pack again after the weights change."""
     act: int
     diffusion: bool
     ln0_w: np.ndarray; ln0_b: np.ndarray              # body / encoder phi: LayerNorm(obs)  # noqa: E702
@@ -51,6 +52,8 @@ class PackedActors(NamedTuple):
     h_w: np.ndarray; h_b: np.ndarray                  # DestHead: features -> (W,)
     f_w: np.ndarray                                   # (U, F, W) destination row -> (W,)
     o_w: np.ndarray; o_b: np.ndarray                  # (U, W), (U,) -> one logit
+    w2_t: np.ndarray; d_cond_t: np.ndarray; d_h_t: np.ndarray                              # noqa: E702
+    d_out_t: np.ndarray; h_w_t: np.ndarray                                                 # noqa: E702
 
 
 def _t(x: torch.Tensor) -> np.ndarray:
@@ -72,6 +75,7 @@ def pack_actors(actors) -> PackedActors:
     diffusion = isinstance(first, DiffusionActor)
     body = (lambda a: a.encoder) if diffusion else (lambda a: a.body)
     lin = lambda m: m.weight.t()                                            # noqa: E731
+    own = lambda m: m.weight                                                # noqa: E731
     act = next(k for k, v in ACTIVATIONS.items() if isinstance(first.obs_head.act, v))
     empty3, empty2, empty1 = (np.zeros((len(actors),) + (0,) * n, np.float32) for n in (2, 1, 0))
     if diffusion:
@@ -86,11 +90,15 @@ def pack_actors(actors) -> PackedActors:
             ddim_a=np.array([a for a, _ in first.ddim], np.float32),
             ddim_b=np.array([b for _, b in first.ddim], np.float32),
             dec_w=_stack(actors, lambda a: lin(a.decoder[0])),
-            dec_b=_stack(actors, lambda a: a.decoder[0].bias))
+            dec_b=_stack(actors, lambda a: a.decoder[0].bias),
+            d_cond_t=_stack(actors, lambda a: own(a.d_cond)),
+            d_h_t=_stack(actors, lambda a: own(a.d_hidden)),
+            d_out_t=_stack(actors, lambda a: own(a.d_out)))
     else:
         extra = dict(d_cond=empty3, time_h=empty3, d_z=empty3, d_h=empty3, d_hb=empty2,
                      d_out=empty3, d_outb=empty2, ddim_a=np.zeros(0, np.float32),
-                     ddim_b=np.zeros(0, np.float32), dec_w=empty3, dec_b=empty2)
+                     ddim_b=np.zeros(0, np.float32), dec_w=empty3, dec_b=empty2,
+                     d_cond_t=empty3, d_h_t=empty3, d_out_t=empty3)
     return PackedActors(
         act=ACT_CODE[act], diffusion=diffusion,
         ln0_w=_stack(actors, lambda a: body(a)[0].weight),
@@ -105,7 +113,9 @@ def pack_actors(actors) -> PackedActors:
         h_b=_stack(actors, lambda a: a.obs_head.h_in.bias),
         f_w=_stack(actors, lambda a: lin(a.obs_head.f_in)),
         o_w=_stack(actors, lambda a: a.obs_head.out.weight[0]),
-        o_b=_stack(actors, lambda a: a.obs_head.out.bias[0]), **extra)
+        o_b=_stack(actors, lambda a: a.obs_head.out.bias[0]),
+        w2_t=_stack(actors, lambda a: own(body(a)[4])),
+        h_w_t=_stack(actors, lambda a: own(a.obs_head.h_in)), **extra)
 
 
 def slot_draws(generator: torch.Generator | None, n_substeps: int, n_envs: int, n_agents: int,
@@ -139,7 +149,7 @@ def _activate(x, code):
     definitions; sigmoid and SELU's exp through tanh: e^x = (1 + t) / (1 - t), t = tanh(x/2))."""
     f = x.reshape(-1)
     if code == 0:
-        tanh_into(f, f)
+        tanh_in_place(f)
     elif code == 1:
         for i in range(f.size):
             f[i] = max(f[i], np.float32(0.0))
@@ -157,26 +167,54 @@ def _activate(x, code):
             f[i] = v if v >= 0 else np.float32(0.01) * v
 
 
-GEMM_ROWS = 16   # above this many rows one matrix product, below it one per row
+GEMM_ROWS = 16   # above this many rows one matrix product, below it one per row or four
+NONE = np.zeros((0, 0), np.float32)   # _matmul's wt for a layer without a transposed copy
 
 
 @njit(**ACTOR)
-def _matmul(x, w, out):
-    """out = x @ w for rows x (M, n), w (n, m), by BLAS. A sub-step has a few rows per agent
-    (one per episode that has a task there), and at 2-3 rows OpenBLAS's gemm, which repacks
-    the weights on every call, took 4-6x longer than a gemv per row (15 against 2.8 us for
-    3 x 128 by 128 on this project's machine B); from ~27 rows on the two cost the same."""
-    if x.shape[0] > GEMM_ROWS:
+def _four_rows(x, wt, out, r):
+    """out[r:r + 4] = x[r:r + 4] @ wt.T, wt (m, n) as torch stores a weight: one pass over
+    the weights for four rows, four dot products per weight row (vectorised over n)."""
+    x0, x1, x2, x3 = x[r], x[r + 1], x[r + 2], x[r + 3]
+    for i in range(wt.shape[0]):
+        w = wt[i]
+        a0 = a1 = a2 = a3 = np.float32(0.0)
+        for k in range(w.size):
+            a0 += x0[k] * w[k]
+            a1 += x1[k] * w[k]
+            a2 += x2[k] * w[k]
+            a3 += x3[k] * w[k]
+        out[r, i], out[r + 1, i], out[r + 2, i], out[r + 3, i] = a0, a1, a2, a3
+
+
+@njit(**ACTOR)
+def _matmul(x, w, wt, out):
+    """out = x @ w for rows x (M, n), w (n, m); wt is w.T contiguous, or empty. A sub-step
+    has a few rows per agent (one per episode that has a task there), and at 2-3 rows
+    OpenBLAS's gemm, which repacks the weights on every call, took 4-6x longer than a gemv
+    per row (15 against 2.8 us for 3 x 128 by 128 on this project's machine B); from ~27 rows
+    on the two cost the same. Validation's 16 episodes give more rows: there four at a time
+    through wt read the weights once for four (6 rows of 128 x 128: 3.8 against 6.0 us by
+    gemv). With 32 inputs (the latent's layers) it did not pay, and the observation's 105
+    are not a multiple of the vector width: only the layers reading the hidden features
+    carry a wt."""
+    M = x.shape[0]
+    if M > GEMM_ROWS:
         np.dot(x, w, out)
-    else:
-        for r in range(x.shape[0]):
-            np.dot(x[r], w, out[r])
+        return
+    r = 0
+    if wt.size:
+        while r + 4 <= M:
+            _four_rows(x, wt, out, r)
+            r += 4
+    for r in range(r, M):
+        np.dot(x[r], w, out[r])
 
 
 @njit(**ACTOR)
-def _dense(x, w, b, out):
-    """out = x @ w + b for rows x (M, n), w (n, m) (_matmul)."""
-    _matmul(x, w, out)
+def _dense(x, w, wt, b, out):
+    """out = x @ w + b for rows x (M, n), w (n, m) (_matmul; wt: w.T or empty)."""
+    _matmul(x, w, wt, out)
     for r in range(out.shape[0]):
         for i in range(out.shape[1]):
             out[r, i] += b[i]
@@ -184,20 +222,22 @@ def _dense(x, w, b, out):
 
 @njit(**ACTOR)
 def _layer_norm(x, w, b, eps=1e-5):
-    """In place, per row of x (M, n): torch's LayerNorm (biased variance)."""
-    n = x.shape[1]
+    """In place, per row of x (M, n): torch's LayerNorm (biased variance), two passes in
+    float32 like torch's CPU kernel (float64 sums, converted per element, took 5.8x as long)."""
+    n, f32 = x.shape[1], np.float32
     for r in range(x.shape[0]):
         row = x[r]
-        mean = 0.0
-        for v in row:
-            mean += v
-        mean /= n
-        var = 0.0
-        for v in row:
-            var += (v - mean) ** 2
-        rstd = 1.0 / np.sqrt(var / n + eps)
+        mean = f32(0.0)
         for i in range(n):
-            row[i] = np.float32((row[i] - mean) * rstd) * w[i] + b[i]
+            mean += row[i]
+        mean /= f32(n)
+        var = f32(0.0)
+        for i in range(n):
+            d = row[i] - mean
+            var += d * d
+        rstd = f32(1.0) / np.sqrt(var / f32(n) + f32(eps))
+        for i in range(n):
+            row[i] = (row[i] - mean) * rstd * w[i] + b[i]
 
 
 @njit(**ACTOR)
@@ -205,10 +245,10 @@ def _body(x, p, u, h1, h2):
     """HARL's MLPBase (LayerNorm, [Linear, act, LayerNorm] x 2) of agent u on rows x (M, n),
     normalised in place, -> h2 (M, H)."""
     _layer_norm(x, p.ln0_w[u], p.ln0_b[u])
-    _dense(x, p.w1[u], p.b1[u], h1)
+    _dense(x, p.w1[u], NONE, p.b1[u], h1)
     _activate(h1, p.act)
     _layer_norm(h1, p.ln1_w[u], p.ln1_b[u])
-    _dense(h1, p.w2[u], p.b2[u], h2)
+    _dense(h1, p.w2[u], p.w2_t[u], p.b2[u], h2)
     _activate(h2, p.act)
     _layer_norm(h2, p.ln2_w[u], p.ln2_b[u])
 
@@ -237,30 +277,30 @@ def _logits(M, p, u, n_dest, n_feat, scratch, logits):
     _body(x, p, u, h1, feat)
     if p.diffusion:
         cond, ct, h, g, z, z0 = conds[:M], cts[:M], hs[:M], gs[:M], zs[:M], z0s[:M]
-        _dense(feat, p.d_cond[u], zeros, cond)
+        _dense(feat, p.d_cond[u], p.d_cond_t[u], zeros, cond)
         for i in range(p.time_h.shape[1] - 1, -1, -1):
             for r in range(M):
                 for k in range(cond.shape[1]):
                     ct[r, k] = cond[r, k] + p.time_h[u, i, k]
-            _matmul(z, p.d_z[u], h)
+            _matmul(z, p.d_z[u], NONE, h)
             for r in range(M):
                 for k in range(h.shape[1]):
                     h[r, k] += ct[r, k]
             _activate(h, p.act)
-            _dense(h, p.d_h[u], p.d_hb[u], g)
+            _dense(h, p.d_h[u], p.d_h_t[u], p.d_hb[u], g)
             _activate(g, p.act)
-            _dense(g, p.d_out[u], p.d_outb[u], z0)
+            _dense(g, p.d_out[u], p.d_out_t[u], p.d_outb[u], z0)
             if i > 0:
                 a, b = p.ddim_a[i], p.ddim_b[i]
                 for r in range(M):
                     for k in range(z.shape[1]):
                         z[r, k] = z[r, k] * a + z0[r, k] * b
-        _dense(z0, p.dec_w[u], p.dec_b[u], feat)
+        _dense(z0, p.dec_w[u], NONE, p.dec_b[u], feat)
         _activate(feat, p.act)
     hh = hhs[:M]
-    _dense(feat, p.h_w[u], p.h_b[u], hh)
+    _dense(feat, p.h_w[u], p.h_w_t[u], p.h_b[u], hh)
     zd = zds[:M * n_dest]
-    _dense(rows_[:M * n_dest], p.f_w[u], zeros[:zd.shape[1]], zd)
+    _dense(rows_[:M * n_dest], p.f_w[u], NONE, zeros[:zd.shape[1]], zd)
     for r in range(M):
         for d in range(n_dest):
             q = zd[r * n_dest + d]

@@ -137,6 +137,9 @@ class AgentBatch:
         return int(self.idx.numel())
 
 
+EVAL_CHUNK = 1024   # samples per forward pass of HAPPO.evaluate
+
+
 class HAPPO:
     def __init__(self, sizes: Sizes, cfg: Training, device: torch.device | str = "cpu"):
         self.sizes, self.cfg, self.device = sizes, cfg, torch.device(device)
@@ -178,9 +181,17 @@ class HAPPO:
 
     @torch.no_grad()
     def evaluate(self, agent: int, b: AgentBatch) -> tuple[Tensor, Tensor | None]:
-        """Per-slot log-probs (n, K) of the agent's actions, and the diffusion latent z_0."""
-        out = self.actors[agent](b.obs, b.noise)
-        return slot_log_prob_and_entropy(out.logits, b.allowed, b.actions)[0], out.latent
+        """Per-slot log-probs (n, K) of the agent's actions, and the diffusion latent z_0, in
+        chunks of EVAL_CHUNK samples: the whole batch's intermediates (n x hidden floats each,
+        megabytes) leave the cache, and 1,024 at a time took 0.56x as long (6.5k samples of
+        D-HAPPO on B). A sample's values do not depend on the chunk it is in."""
+        actor, logp, latent = self.actors[agent], [], []
+        for s in range(0, len(b), EVAL_CHUNK):
+            part = slice(s, s + EVAL_CHUNK)
+            out = actor(b.obs[part], b.noise[part])
+            logp.append(slot_log_prob_and_entropy(out.logits, b.allowed[part], b.actions[part])[0])
+            latent.append(out.latent)
+        return torch.cat(logp), (torch.cat(latent) if latent[0] is not None else None)
 
     # --- learning ----------------------------------------------------------------------------
     def update(self, ro: Rollout, rng: np.random.Generator, generator: torch.Generator) -> dict:

@@ -14,7 +14,7 @@ import torch
 from numba import njit
 from torch import Tensor, nn
 
-__all__ = ["Tanh", "tanh_scalar", "tanh_into"]
+__all__ = ["Tanh", "tanh_scalar", "tanh_into", "tanh_in_place"]
 
 # vectorised and reassociated freely (fastmath): an approximation to begin with
 KERNEL = dict(cache=True, fastmath=True, error_model="numpy")
@@ -43,6 +43,15 @@ def tanh_into(x, out):
     """out[i] = tanh(x[i]) over contiguous 1-d float32 arrays."""
     for i in range(x.size):
         out[i] = tanh_scalar(x[i])
+
+
+@njit(**KERNEL)
+def tanh_in_place(x):
+    """x[i] = tanh(x[i]) over a contiguous 1-d float32 array. Not tanh_into(x, x): given two
+    arrays LLVM vectorises only after a runtime overlap check, which the same array fails, and
+    the scalar loop it falls back to took 4.6x as long (2048 floats: 6.5 against 1.4 us, B)."""
+    for i in range(x.size):
+        x[i] = tanh_scalar(x[i])
 
 
 class _CompiledTanh(torch.autograd.Function):
