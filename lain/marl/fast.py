@@ -36,8 +36,9 @@ ACT_CODE = {name: i for i, name in enumerate(ACTIVATIONS)}   # tanh relu sigmoid
 class PackedActors(NamedTuple):
     """Every agent's actor as float32 numpy arrays stacked over agents (leading axis U); a
     Linear's weight is stored transposed (in, out), and the layers with `hidden` inputs
-    (`*_t`) also as torch keeps it (out, in), for four rows at a time (_matmul). The MLP actor leaves
-    the diffusion arrays empty. A snapshot: pack again after the weights change."""
+    (`*_t`) also as torch keeps it (out, in), for four rows at a time (_matmul). The MLP
+    actor leaves the diffusion arrays empty. A snapshot: pack again after the weights
+    change."""
     act: int
     diffusion: bool
     ln0_w: np.ndarray; ln0_b: np.ndarray              # body / encoder phi: LayerNorm(obs)  # noqa: E702
@@ -207,8 +208,8 @@ def _matmul(x, w, wt, out):
         while r + 4 <= M:
             _four_rows(x, wt, out, r)
             r += 4
-    for r in range(r, M):
-        np.dot(x[r], w, out[r])
+    for q in range(r, M):                # the rest (all of them without wt), one by one
+        np.dot(x[q], w, out[q])
 
 
 @njit(**ACTOR)
