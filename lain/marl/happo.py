@@ -186,7 +186,7 @@ class HAPPO:
         megabytes) leave the cache, and 1,024 at a time took 0.56x as long (6.5k samples of
         D-HAPPO on B). A sample's values do not depend on the chunk it is in."""
         actor, logp, latent = self.actors[agent], [], []
-        for s in range(0, len(b), EVAL_CHUNK):
+        for s in range(0, max(len(b), 1), EVAL_CHUNK):      # an empty batch: one empty chunk
             part = slice(s, s + EVAL_CHUNK)
             out = actor(b.obs[part], b.noise[part])
             logp.append(slot_log_prob_and_entropy(out.logits, b.allowed[part], b.actions[part])[0])
