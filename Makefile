@@ -38,16 +38,19 @@ repro: venv profile.yaml
 	$(REPRO)
 	$(BIN)/python -m lain.readme
 
-# Unit and property tests, then the smoke pipeline through dvc.yaml in a scratch copy
-# (tests/test_pipeline.py, part of the first command), then every notebook run by nbval from
-# its reference copy in tests/notebooks (the same cells, tests/test_nbrefs.py): the cells tagged
-# nbval-check-output must print what the copy stored (machine-dependent text sanitised by
-# tests/nbval_sanitize.cfg), the others must run.
-NBVAL := $(BIN)/pytest --nbval-lax --nbval-current-env -p no:cacheprovider \
-	--nbval-sanitize-with tests/nbval_sanitize.cfg
+# Every test in one pytest run over the cores (pytest-xdist, JOBS workers; tests/conftest.py
+# says how the work is split): the unit and property tests; the smoke pipeline through
+# dvc.yaml, built once in a scratch copy by the dispatcher and shared by the tests that read it
+# or work in copies of it (tests/test_pipeline.py and the others that use `smoke_build`); and
+# every notebook run by nbval from its reference copy in tests/notebooks (the same cells,
+# tests/test_nbrefs.py): the cells tagged nbval-check-output must print what the copy stored
+# (machine-dependent text sanitised by tests/nbval_sanitize.cfg), the others must run.
+# `make test JOBS=1` runs them one at a time.
+PYTEST := $(BIN)/pytest -p no:cacheprovider \
+	$(if $(filter 1,$(JOBS)),,-n $(JOBS) --dist loadgroup --no-loadscope-reorder)
+NBVAL := --nbval-lax --nbval-current-env --nbval-sanitize-with tests/nbval_sanitize.cfg
 test: venv
-	$(BIN)/pytest tests
-	$(NBVAL) tests/notebooks
+	$(PYTEST) $(NBVAL) --durations=10 tests
 
 # Rewrite the reference copies: run each notebook with a tagged cell and store only those cells'
 # outputs (notebooks/ itself stays without outputs). After a change that moves a tagged number.

@@ -1,7 +1,7 @@
 # Every number of the project. Read only through lain.config.load_params (pydantic, validated).
 # "Table II" = the paper's Table II; "model.md §N" = section N of docs/model.md (the modelling
 # decisions and their reasons); "free" = a parameter the paper leaves open, calibrated on the
-# heuristic baselines only (`python -m lain.calibrate`; README, "Calibration").
+# heuristic baselines only (`python -m lain.calibrate`; docs/calibration.md).
 
 scenario:
   region_m: 1000.0            # model.md §1: 1000 m x 1000 m
@@ -19,7 +19,7 @@ scenario:
   # 24 (4 x 24 x 0.225 Gcycles = 21.6 GHz offered against 22 GHz of CPUs) is the lowest load tried
   # (20, 22, 24, 26, 27) at which every calibration target holds: the coordinated greedy >= 7 and
   # the upper bound >= 10 points above the best state-blind mixture, the best baseline 60-90%;
-  # at 18 the greedy led the mixture by ~3 points only (README, "Calibration")
+  # at 18 the greedy led the mixture by ~3 points only (docs/calibration.md)
   areas:
     - {x: 220.0, y: 260.0, radius: 100.0, backlog: 20, arrival_rate: 24.0}
     - {x: 820.0, y: 200.0, radius: 100.0, backlog: 20, arrival_rate: 24.0}
@@ -78,7 +78,7 @@ scenario:
                               # from the start of the auction's own (1 = up to the next auction); areas
                               # are up to ~50 s of flight apart, longer than an epoch: with 1 a far empty
                               # area earned nothing, with 2 one area stayed empty in one validation
-                              # episode, with 3 (and 4) none (model.md §8; README, "Calibration")
+                              # episode, with 3 (and 4) none (model.md §8; docs/calibration.md)
     mu_so_w_proximity: 0.5    # MU-SO: score = w_p proximity + w_u urgency (both scaled to [0, 1]);
     mu_so_w_urgency: 0.5      #   equal weights, the paper gives none
 
@@ -109,7 +109,7 @@ training:                     # HAPPO / D-HAPPO (model.md §10); HARL's HAPPO de
                               # j-th task together, in the nodes' admission order), each seeing its task
                               # and per destination what the slot's earlier admissions left there; slot
                               # = an agent's k_pull tasks at once from the slot's observation (the
-                              # earlier design: it stayed at the state-blind mixture's level; README,
+                              # earlier design: it stayed at the state-blind mixture's level; docs/learners.md,
                               # "Training settings")
   observation: paper          # model.md §10: what a decision sees. paper = Eq. 36's raw quantities for the
                               # task at hand (per destination the link's rate alone on its band, the
@@ -123,35 +123,35 @@ training:                     # HAPPO / D-HAPPO (model.md §10); HARL's HAPPO de
   substep_gamma: 0.0          # model.md §10: discount between the decisions of one slot; gamma applies
                               # from a slot's last decision to the next slot's first. 0: a decision's
                               # return within its slot is its sub-step's reward (the task just decided,
-                              # Eq. 38), chosen on the validation episodes over 1 (README, "Training
+                              # Eq. 38), chosen on the validation episodes over 1 (docs/learners.md, "Training
                               # settings")
   n_envs: 3                   # episodes collected in parallel (BatchedEnv, no subprocesses); one update
                               # = one whole episode of each: n_envs * scenario.slots env-steps (HARL's
                               # n_rollout_threads x episode_length, here 3 x 100): ~27k decisions.
                               # Chosen on the validation episodes: 2, 3 and 4 reach the same plateau
-                              # (within 0.2 points, README "Training settings"); 3 keeps three
+                              # (within 0.2 points, docs/learners.md, "Training settings"); 3 keeps three
                               # episodes per update of each setting the six-UAV policy plays, at ~3/4
                               # of 4's cost
   total_env_steps: 10500      # env-steps of a run trained on one setting (one = one slot of one episode):
                               # 35 updates; the Fig. 5 policies and every Fig. 4 run. Chosen with `python
                               # -m lain.bench learn` on the validation episodes so that every run is at
-                              # its plateau (HAPPO's from ~7k, D-HAPPO's from ~6-8k; README, Learners). A policy trained over
+                              # its plateau (HAPPO's from ~7k, D-HAPPO's from ~6-8k; docs/learners.md). A policy trained over
                               # several settings: experiments.shared_env_steps
-  ppo_epochs: 3               # chosen on the validation episodes (README, "Training settings"): with
+  ppo_epochs: 3               # chosen on the validation episodes (docs/learners.md, "Training settings"): with
                               # ~5-6k decisions per agent per update, HARL's 5 epochs did no better at
                               # ~1.2x the run's cost; used for actors and critic
   minibatch_size: 1024        # decisions (task: one task each; slot: an agent's slot) per actor
                               # minibatch, states per critic minibatch, of that agent's samples with an
                               # active task (HARL's active masks), ceil(n/1024) nearly equal parts per
                               # epoch. Table II's 128 is of the paper's one-task agent-steps; 1024 keeps
-                              # an update's cost in line with its ~27k decisions (README, "Training
+                              # an update's cost in line with its ~27k decisions (docs/learners.md, "Training
                               # settings")
   clip: 0.2                   # HARL default; also the value-loss clip (HARL uses one clip_param)
   gamma: 0.99                 # HARL default
   gae_lambda: 0.95            # HARL default
   entropy_coef: 0.01          # HARL default; times the entropy of an agent's joint action (sum over its
                               # active task slots), as its log-prob is the sum over those slots
-  actor_lr: 1.0e-3            # chosen on the validation episodes (README, "Training settings"): from the
+  actor_lr: 1.0e-3            # chosen on the validation episodes (docs/learners.md, "Training settings"): from the
                               # paper observation HAPPO reached its plateau in about half the env-steps of
                               # 5e-4 (Fig. 4b's best; Table II's 1e-4 is the grid's low end), D-HAPPO as
                               # fast as with 5e-4; 2e-3 slowed D-HAPPO
@@ -200,13 +200,13 @@ experiments:                  # what the pipeline trains (lain/experiments.py)
                               # `default` is trained over the default scenario and every Fig. 6
                               # task size and Fig. 7 bandwidth in turn and plays all of them. It
                               # is what lets every policy train to its plateau within the default
-                              # budget (README, Budgets). setting: one policy per setting (the
+                              # budget (docs/budgets.md). setting: one policy per setting (the
                               # paper's reading; the paper profile)
   shared_env_steps: 24000     # env-steps of a policy trained over several settings (the six-UAV policy, over
                               # its ten in turn: 80 updates, eight per setting): on its default setting's
-                              # validation episodes D-HAPPO was at its plateau from ~20k (README, Learners)
+                              # validation episodes D-HAPPO was at its plateau from ~20k (docs/learners.md)
   derived_env_steps: 3000     # env-steps of a run on the derived features (train_derived): at the plateau
-                              # after 1-3 updates (README, Learners)
+                              # after 1-3 updates (docs/learners.md)
   fig4_variants: [act_relu, act_sigmoid, act_selu, act_leaky_relu, lr_1e-4, lr_5e-4, lr_5e-3,
                   hid_64, hid_256, hid_512, hid_1024, lat_8, lat_16, lat_64, lat_128]
   fig4:                       # Fig. 4: D-HAPPO on the default setting, one change each (model.md §11)
@@ -232,15 +232,15 @@ profiles:                     # dotted overrides; `make repro PROFILE=smoke` sel
     experiments.seeds: [0]
     experiments.fig4_variants: [act_relu, lat_16]
     training.n_envs: 4
-    training.total_env_steps: 800
-    experiments.shared_env_steps: 800
-    experiments.derived_env_steps: 800
+    training.total_env_steps: 400    # one update per run: the pipeline and its outputs, not learning
+    experiments.shared_env_steps: 400
+    experiments.derived_env_steps: 400
     training.checkpoint_every_updates: 1
     training.eval_every_updates: 1
     sweeps.fig5.values: [2, 6]
     sweeps.fig6.values: [1.1]
     sweeps.fig7.values: [1.8e7]
-  default:                    # what `make repro` runs: ~1.5 h on 2 cores of the faster machine, ~2.5 h on the slower (estimated; README, Budgets)
+  default:                    # what `make repro` runs: ~1.5 h on 2 cores of the faster machine, ~2.5 h on the slower (estimated; docs/budgets.md)
     # Fig. 4 without hidden 512 and 1024 (~10x and ~30x a default run's cost) and without the
     # SELU and leaky-ReLU activations: Fig. 4's 12 runs x 3 seeds are already ~half of the
     # pipeline's time (a D-HAPPO run on one setting: ~130 s on the faster machine). The paper profile runs them.

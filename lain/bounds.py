@@ -89,7 +89,7 @@ Not modelled (each only loosens the bound): the UAV-to-UAV range (the LP lets an
 serve any area), uploads to UAVs, bandwidth sharing, non-preemption (a task runs on one node in
 one piece) and integrality.
 
-Size and time on a default episode: `python -m lain.bench bound` (the README's benchmarks).
+Size and time on a default episode: `python -m lain.bench bound` (docs/benchmarks.md).
 """
 from __future__ import annotations
 

@@ -481,7 +481,7 @@ class BatchedEnv:
 
     # --- observation ------------------------------------------------------------------------
     def _observe(self, reward: np.ndarray, done: np.ndarray) -> Step:
-        """Per-agent features, scaled to about [0, 1] (`obs_layout`; README, "Observation")."""
+        """Per-agent features, scaled to about [0, 1] (`obs_layout`; docs/model.md §10)."""
         sc, w = self.scenario, self.world
         E, U, K, D = self.n_envs, self.n_agents, self.k_pull, self.n_dest
         tau = sc.slot_s

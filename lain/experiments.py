@@ -16,6 +16,7 @@ from pathlib import Path
 
 import yaml
 
+from lain.atomic import write_text
 from lain.config import ConfigError, Params, Scenario, load_params, with_overrides
 
 MODELS = Path("models")
@@ -168,7 +169,7 @@ def write_profile(profile: str, params_path: str | Path = "params.yaml",
             "params.yaml.\n" + yaml.safe_dump(content, sort_keys=False))
     out = Path(out)
     if not out.exists() or out.read_text() != text:
-        out.write_text(text)
+        write_text(out, text)
     return content
 
 

@@ -14,6 +14,8 @@ from pathlib import Path
 
 import nbformat
 
+from lain.atomic import write_text
+
 CHECK_TAG = "nbval-check-output"
 NOTEBOOKS = Path("notebooks")
 REFS = Path("tests/notebooks")
@@ -78,7 +80,7 @@ def write_refs(names: list[str] | None = None, notebooks: Path = NOTEBOOKS,
     out = []
     for p in paths:
         target = refs / p.name
-        nbformat.write(reference_copy(p), target)
+        write_text(target, nbformat.writes(reference_copy(p)) + "\n")   # as nbformat.write
         print(f"{target}: {sum(is_checked(c) for c in nbformat.read(target, 4).cells)} "
               "checked cells")
         out.append(target)

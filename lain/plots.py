@@ -2,7 +2,8 @@
 
 No backend is chosen here: Jupyter and papermill kernels use the inline backend (figures left
 open at the end of a cell are shown once, then closed), and a plain script keeps matplotlib's
-own choice (Agg where there is no display). `save` writes the files and leaves the figure open.
+own choice (Agg where there is no display). `save` writes the files (atomically) and leaves the
+figure open.
 """
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ import pandas as pd
 import seaborn as sns
 from matplotlib.ticker import FuncFormatter
 
+from lain.atomic import save_figure
 from lain.experiments import CURVE_Y
 
 METRICS = {
@@ -183,9 +185,9 @@ def save(fig, path_stem: str | Path) -> list[Path]:
     stem = Path(path_stem)
     stem.parent.mkdir(parents=True, exist_ok=True)
     out = [stem.with_suffix(".pdf"), stem.with_suffix(".png")]
-    fig.savefig(out[0], metadata={"CreationDate": None, "ModDate": None, "Producer": None,
-                                  "Creator": None})
-    fig.savefig(out[1], metadata={"Software": None})
+    save_figure(fig, out[0], metadata={"CreationDate": None, "ModDate": None, "Producer": None,
+                                       "Creator": None})
+    save_figure(fig, out[1], metadata={"Software": None})
     return out
 
 

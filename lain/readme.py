@@ -15,6 +15,7 @@ import numpy as np
 import pandas as pd
 
 from lain import claims as cl
+from lain.atomic import write_text
 from lain.config import Params
 
 BEGIN = "<!-- results:begin -->"
@@ -106,6 +107,16 @@ def _across_points(diffs: pd.DataFrame) -> str:
             + "; ".join(parts) + ".")
 
 
+def markdown_table(df: pd.DataFrame) -> str:
+    """A pipe table without the padding to_markdown adds (the README's claims table: its reason
+    column would otherwise pad every row to the longest reason)."""
+    def row(cells) -> str:
+        return "| " + " | ".join(str(c).replace("|", "\\|").replace("\n", " ")
+                                 for c in cells) + " |"
+    return "\n".join([row(df.columns), "|" + "---|" * len(df.columns),
+                      *(row(r) for r in df.itertuples(index=False))])
+
+
 def _claims_count(table: pd.DataFrame) -> str:
     counts = table.verdict.value_counts()
     said = ", ".join(f"{counts[v]} {v}" for v in cl.PRECEDENCE[::-1] if v in counts)
@@ -134,7 +145,7 @@ def results_block(params: Params, profile: str, results: dict[str, pd.DataFrame]
     diffs = point_differences(results)
     if not diffs.empty:
         lines.append(f"- {_across_points(diffs)}")
-    lines += [f"- {_claims_count(table)}", "", table.to_markdown(index=False), ""]
+    lines += [f"- {_claims_count(table)}", "", markdown_table(table), ""]
     return "\n".join(lines)
 
 
@@ -246,7 +257,7 @@ def main(argv: list[str] | None = None) -> int:
             return 1
         return 0
     if new != text:
-        readme.write_text(new)
+        write_text(readme, new)
         print(f"{readme}: results block updated from {block_file}")
     return 0
 

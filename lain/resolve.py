@@ -29,12 +29,12 @@ old grid's, so nothing after this stage may run. A second `dvc repro` expands th
 from __future__ import annotations
 
 import json
-import shutil
 import sys
 from pathlib import Path
 
 import yaml
 
+from lain.atomic import replace_dir
 from lain.config import ConfigError, Params, load_params
 from lain.experiments import (derived_params, fig4_runs, points, policies, policy_params,
                               policy_settings, profile_content, setting_params, settings,
@@ -85,14 +85,8 @@ def write_resolved(profile: str, out_dir: str | Path, params_path: str | Path = 
                    ) -> dict[str, str]:
     """Validate, then replace out_dir as a whole (nothing half-written is left behind)."""
     files = resolved_files(load_params(params_path, profile=profile))
-    out = Path(out_dir)
-    tmp = out.with_name(out.name + ".tmp")
-    shutil.rmtree(tmp, ignore_errors=True)
-    for rel, text in files.items():
-        (tmp / rel).parent.mkdir(parents=True, exist_ok=True)
-        (tmp / rel).write_text(text)
-    shutil.rmtree(out, ignore_errors=True)
-    tmp.rename(out)
+    Path(out_dir).parent.mkdir(parents=True, exist_ok=True)
+    replace_dir(out_dir, files)
     return files
 
 

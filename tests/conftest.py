@@ -1,10 +1,13 @@
+import json
 import os
 import shutil
 import subprocess
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+from filelock import FileLock
 from hypothesis import settings
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -24,22 +27,67 @@ def _repo_cwd():
     os.chdir(ROOT)
 
 
-# --- the smoke pipeline in a scratch copy (tests/test_pipeline.py, tests/test_dispatch.py) ----
+# --- scheduling over the cores (pytest-xdist, `make test`) ------------------------------------
+# `make test` runs `pytest -n JOBS --dist loadgroup --no-loadscope-reorder`: a test is a unit of
+# its own unless it carries an xdist_group mark; a notebook's nbval cells share one kernel, so
+# they form one group. Units start in the order below: the first test that needs the smoke
+# build (its worker builds it, with both cores), then the tests that do not need it (the other
+# worker meanwhile), then the rest of the build's tests, on both workers once it is there,
+# those marked `slow` (a minute or more of work: they retrain) first.
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if item.nodeid.split("::")[0].endswith(".ipynb"):
+            item.add_marker(pytest.mark.xdist_group(item.nodeid.split("::")[0]))
+    builds = [i for i in items if "smoke_build" in getattr(i, "fixturenames", ())]
+    rest = [i for i in items if "smoke_build" not in getattr(i, "fixturenames", ())]
+    # of the build's tests, the long ones first: a long one started last would run alone
+    later = sorted(builds[1:], key=lambda i: i.get_closest_marker("slow") is None)
+    items[:] = builds[:1] + rest + later
+
+
+def pytest_sessionstart(session):
+    """Compile lain's numba kernels into lain/__pycache__ once, before any worker starts (each
+    process that finds no cache compiles them again: ~30 s of a core for D-HAPPO's); the scratch
+    copies below start with that cache (scratch_copy)."""
+    if hasattr(session.config, "workerinput"):           # an xdist worker: the controller did
+        return
+    runs = [subprocess.Popen([sys.executable, str(ROOT / "tests" / "warm_kernels.py"), method],
+                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+            for method in ("happo", "dhappo")]
+    for run in runs:
+        out, _ = run.communicate(timeout=900)
+        if run.returncode != 0:
+            raise pytest.UsageError(f"compiling lain's kernels failed:\n{out[-3000:]}")
+
+
+# --- the smoke pipeline in a scratch copy -----------------------------------------------------
 def _project_files() -> list[str]:
     out = subprocess.run(["git", "ls-files", "-co", "--exclude-standard"], cwd=ROOT, check=True,
                          capture_output=True, text=True).stdout.split()
     return [f for f in out if (ROOT / f).is_file()]
 
 
+def _env() -> dict:
+    return {**os.environ, "PATH": f"{BIN}{os.pathsep}{os.environ['PATH']}"}
+
+
 def _dvc(cwd: Path, *args: str) -> subprocess.CompletedProcess:
-    env = {**os.environ, "PATH": f"{BIN}{os.pathsep}{os.environ['PATH']}"}
-    return subprocess.run([str(BIN / "dvc"), *args], cwd=cwd, env=env, capture_output=True,
+    return subprocess.run([str(BIN / "dvc"), *args], cwd=cwd, env=_env(), capture_output=True,
                           text=True, timeout=1800)
 
 
+def dispatch(cwd: Path, *args: str) -> subprocess.CompletedProcess:
+    """`python -m lain.dispatch ARGS` in `cwd`: what `make repro JOBS=N` runs."""
+    return subprocess.run([sys.executable, "-m", "lain.dispatch", *args], cwd=cwd, env=_env(),
+                          capture_output=True, text=True, timeout=1800)
+
+
 def copy_project(work: Path, src: Path = ROOT) -> Path:
-    """The project's tracked and new files (as listed in ROOT) copied from `src` into `work`."""
-    for f in _project_files():
+    """The project's tracked and new files (as listed in ROOT) copied from `src` into `work`,
+    with their times (DVC and numba's cache index go by them), and numba's compiled kernels
+    (valid for sources of the same size and time: see pytest_sessionstart)."""
+    kernels = [str(p.relative_to(src)) for p in (src / "lain").rglob("__pycache__/*.nb[ic]")]
+    for f in _project_files() + kernels:
         if (src / f).is_file():
             (work / f).parent.mkdir(parents=True, exist_ok=True)
             shutil.copy2(src / f, work / f)
@@ -61,12 +109,175 @@ def scratch_copy(work: Path, edit=None) -> Path:
     return work
 
 
+@dataclass(frozen=True)
+class SmokeBuild:
+    """The whole smoke pipeline, built once per test session by `python -m lain.dispatch --jobs
+    2` (what `make repro` runs). Shared by every worker: never run dvc in it or change it (two
+    workers would contend for its lock); `copy` gives a private copy to work in."""
+    path: Path
+    log: str                                      # the dispatcher's stdout
+
+    def copy(self, dest: Path) -> Path:
+        """A copy of the build (workspace, cache, lock, models), independent of it; DVC rehashes
+        the copied files on its first command there (new inodes), so nothing is trusted blind."""
+        shutil.copytree(self.path, dest, symlinks=True)
+        return dest
+
+
 @pytest.fixture(scope="session")
-def smoke_build(tmp_path_factory):
-    """One sequential `dvc repro` of the smoke profile, built once for tests/test_pipeline.py
-    and tests/test_dispatch.py (which compares a parallel build with it). Tests that change it
-    restore it."""
-    work = scratch_copy(tmp_path_factory.mktemp("pipeline"))
-    run = _dvc(work, "repro")
-    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
-    return work, run
+def smoke_build(tmp_path_factory) -> SmokeBuild:
+    # Under xdist every worker has its own basetemp; their parent is shared: the first worker
+    # to get the lock builds there and the others wait for it and reuse it.
+    base = tmp_path_factory.getbasetemp()
+    shared = base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base
+    work, log, failed = shared / "smoke-build", shared / "smoke-build.log", \
+        shared / "smoke-build.failed"
+    with FileLock(str(shared / "smoke-build.lock")):
+        if failed.exists():
+            pytest.fail(f"the smoke build failed (on another worker):\n{failed.read_text()}")
+        if not log.exists():
+            shutil.rmtree(work, ignore_errors=True)
+            scratch_copy(work)
+            run = dispatch(work, "--jobs", "2")
+            if run.returncode != 0:
+                failed.write_text(run.stdout[-3000:] + run.stderr[-3000:])
+                pytest.fail(f"the smoke build failed:\n{failed.read_text()}")
+            log.write_text(run.stdout)
+    return SmokeBuild(work, log.read_text())
+
+
+@pytest.fixture
+def smoke(smoke_build, tmp_path) -> Path:
+    """A private copy of the smoke build, for a test that runs dvc in it or changes it."""
+    return smoke_build.copy(tmp_path / "smoke")
+
+
+def lock_outs(work: Path) -> dict[str, dict[str, str]]:
+    """dvc.lock's out hashes per stage, but for the executed notebooks (runs/*.ipynb): no two
+    runs give the same bytes (papermill's start times and durations, random cell ids, tqdm
+    widget ids and rates in their outputs); what they compute is compared as the figures,
+    results and models."""
+    import yaml
+    lock = yaml.safe_load((work / "dvc.lock").read_text())["stages"]
+    return {name: {o["path"]: o.get("md5") for o in stage.get("outs", [])
+                   if not o["path"].endswith(".ipynb")}
+            for name, stage in lock.items()}
+
+
+def sha(path: Path) -> str:
+    import hashlib
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def dvc_object(root: Path, md5: str) -> Path:
+    """Where a DVC cache (`.dvc/cache`) or a local remote keeps the object of this md5."""
+    return root / "files" / "md5" / md5[:2] / md5[2:]
+
+
+def lock_md5(work: Path, stage: str, path: str) -> str:
+    """The md5 dvc.lock records for one output of one stage."""
+    import yaml
+    outs = yaml.safe_load((work / "dvc.lock").read_text())["stages"][stage]["outs"]
+    return next(o["md5"] for o in outs if o["path"] == path)
+
+
+def printed(notebook: Path) -> str:
+    """What an executed notebook's code cells printed (stream outputs)."""
+    nb = json.loads(notebook.read_text())
+    return "".join("".join(o.get("text", "")) for c in nb["cells"] if c["cell_type"] == "code"
+                   for o in c.get("outputs", []))
+
+
+def changed_stages(cwd: Path) -> set[str]:
+    """The stages `dvc status` lists."""
+    status = _dvc(cwd, "status", "--json")
+    assert status.returncode == 0, status.stderr[-2000:]
+    return set(json.loads(status.stdout or "{}"))
+
+
+def ran_stages(stdout: str) -> set[str]:
+    """The stages a plain `dvc repro` ran (its "Running stage 'NAME':" lines)."""
+    return {line.split("'")[1] for line in stdout.splitlines() if line.startswith("Running stage")}
+
+
+# --- a small real file system, to fill (tests/test_atomic.py, tests/test_faults.py) ----------
+@pytest.fixture
+def tmpfs(tmp_path):
+    """`tmpfs(size)` mounts a tmpfs of `size` ("4m", "64m") in tmp_path and returns its folder:
+    a real file system that a test can fill. Mounting needs root (CI runs as root); elsewhere
+    the test is skipped, and the tests that make writes raise ENOSPC still run."""
+    mounted = []
+
+    def mount(size: str) -> Path:
+        where = tmp_path / f"fs{len(mounted)}"
+        where.mkdir()
+        run = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(where)],
+                             capture_output=True, text=True)
+        if run.returncode != 0:
+            pytest.skip(f"cannot mount a tmpfs here ({run.stderr.strip() or run.returncode})")
+        mounted.append(where)
+        return where
+
+    yield mount
+    for where in mounted:
+        subprocess.run(["umount", "-l", str(where)], check=False)
+
+
+def fill(fs: Path, leave: int) -> Path:
+    """A file that takes all of `fs`'s free space but `leave` bytes; returns its path."""
+    filler = fs / "filler"
+    free = shutil.disk_usage(fs).free
+    with open(filler, "wb") as f:
+        os.posix_fallocate(f.fileno(), 0, max(free - leave, 0))
+    return filler
+
+
+# --- one train stage of the smoke profile, long enough to stop part way ----------------------
+# (tests/test_dvc_workflow.py interrupts it, tests/test_faults.py fills the disk under it; both
+# compare with one uninterrupted run, so they share an xdist group and this fixture)
+STAGE = "train@happo-default-0"          # the smallest train stage of the smoke profile
+STAGE_UPDATES = 4
+_SHARED_STEPS = "    experiments.shared_env_steps: 400\n"
+
+
+def longer_stage(text: str) -> str:
+    """params.yaml's text with the smoke profile's six-UAV policy (what STAGE trains) trained
+    for STAGE_UPDATES updates of 400 env-steps (~5 s each, validation included)."""
+    if _SHARED_STEPS not in text:
+        pytest.fail(f"params.yaml's smoke profile has no line {_SHARED_STEPS!r}")
+    return text.replace(_SHARED_STEPS,
+                        f"    experiments.shared_env_steps: {STAGE_UPDATES * 400}\n", 1)
+
+
+@pytest.fixture(scope="session")
+def stage_reference(tmp_path_factory):
+    """STAGE's run trained in-process, uninterrupted, as the stage trains it: (params,
+    TrainResult)."""
+    from lain.config import load_params
+    from lain.experiments import policy_params, training_scenarios
+    from lain.marl import train
+    folder = tmp_path_factory.mktemp("stage-reference")
+    (folder / "params.yaml").write_text(longer_stage((ROOT / "params.yaml").read_text()))
+    smoke = load_params(folder / "params.yaml", profile="smoke")
+    params, scenarios = policy_params(smoke, "default"), training_scenarios(smoke, "default")
+    assert params.training.total_env_steps == STAGE_UPDATES * 400
+    assert params.training.total_env_steps // (params.training.n_envs * params.scenario.slots) \
+        == STAGE_UPDATES and params.training.checkpoint_every_updates == 1
+    return params, train("happo", params, 0, folder / "run", progress=False, scenarios=scenarios)
+
+
+def same_weights(a: Path, b: Path) -> None:
+    from lain.marl.checkpoint import read_checkpoint
+    wa, wb = read_checkpoint(a)["algo"]["actors"], read_checkpoint(b)["algo"]["actors"]
+    for x, y in zip(wa, wb):
+        for k in x:
+            assert x[k].equal(y[k]), k
+
+
+def checkpoint_update(path: Path) -> int:
+    """The update a checkpoint was saved at; 0 while there is none (or it is being replaced)."""
+    from lain.marl.checkpoint import CheckpointError, read_checkpoint
+    try:
+        return int(read_checkpoint(path)["update"])
+    except CheckpointError:
+        return 0

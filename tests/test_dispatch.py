@@ -1,30 +1,18 @@
 """python -m lain.dispatch: the plan on a tiny hand-made dvc.yaml (stale stages and what is
 downstream of them, the order given to Dask, a failure stopping only its descendants), then the
-smoke pipeline built once by plain `dvc repro` and once by a 2-worker LocalCluster in two
-scratch copies: the same stages, the same out hashes, byte-identical figures and results."""
+smoke pipeline as the session's build made it (a 2-worker LocalCluster, tests/conftest.py):
+every stage run once, and plain `dvc repro` (JOBS=1) rebuilding a train -> evaluate -> figure
+chain of it to the same out hashes and byte-identical figures and results."""
 import hashlib
-import os
-import subprocess
-import sys
-import time
+import shutil
 from pathlib import Path
 
 import pytest
 import yaml
 
 from lain import dispatch
-from conftest import _dvc, scratch_copy
-
-BIN = Path(sys.executable).parent
-
-
-def _env() -> dict:
-    return {**os.environ, "PATH": f"{BIN}{os.pathsep}{os.environ['PATH']}"}
-
-
-def _dispatch(cwd: Path, *args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "lain.dispatch", *args], cwd=cwd, env=_env(),
-                          capture_output=True, text=True, timeout=1800)
+from conftest import _dvc, changed_stages, dvc_object, lock_md5, lock_outs, ran_stages
+from conftest import dispatch as _dispatch
 
 
 # --- a tiny hand-made pipeline --------------------------------------------------------------
@@ -107,7 +95,7 @@ def test_prune_lock_drops_only_the_records_of_stages_gone_from_dvc_yaml(tiny):
     assert "dvc.lock: 0 records" in run.stdout and "dvc status: up to date" in run.stdout
 
 
-# --- the smoke pipeline: sequential vs 2 workers ----------------------------------------------
+# --- the smoke pipeline: the dispatcher's build, and plain `dvc repro` on part of it ---------
 
 def _digests(work: Path) -> dict[str, str]:
     files = [p for p in (work / "figures").rglob("*") if p.suffix in (".pdf", ".png", ".md")]
@@ -116,50 +104,51 @@ def _digests(work: Path) -> dict[str, str]:
             for p in sorted(files)}
 
 
-def _out_hashes(work: Path) -> dict[str, dict[str, str]]:
-    """dvc.lock's out hashes per stage, but for the executed notebooks (runs/*.ipynb): no two
-    runs, sequential or not, give the same bytes (papermill's start times and durations, random
-    cell ids, tqdm widget ids and rates in their outputs); what they compute is compared as the
-    figures and results."""
-    lock = yaml.safe_load((work / "dvc.lock").read_text())["stages"]
-    return {name: {o["path"]: o.get("md5") for o in stage.get("outs", [])
-                   if not o["path"].endswith(".ipynb")}
-            for name, stage in lock.items()}
+def test_dispatch_runs_every_stage_once(smoke_build):
+    lock = yaml.safe_load((smoke_build.path / "dvc.lock").read_text())["stages"]
+    lines = [line.split("] ", 1)[1].split()[0] for line in smoke_build.log.splitlines()
+             if line.startswith("[")]
+    assert sorted(lines) == sorted(set(lines)) == sorted(lock)        # each once, all recorded
+    assert not any("(up to date)" in line for line in smoke_build.log.splitlines())
+    assert smoke_build.log.startswith(f"{len(lock)} of {len(lock)} stages to run")
+    assert "dvc status: up to date" in smoke_build.log
 
 
-@pytest.fixture(scope="module")
-def builds(smoke_build, tmp_path_factory):
-    seq, run = smoke_build                             # plain `dvc repro` (tests/test_pipeline.py)
-    par = scratch_copy(tmp_path_factory.mktemp("dispatch"))
-    t1 = time.perf_counter()
-    disp = _dispatch(par, "--jobs", "2")
-    t2 = time.perf_counter()
-    assert disp.returncode == 0, disp.stdout[-3000:] + disp.stderr[-3000:]
-    print(f"\nsmoke: lain.dispatch --jobs 2 {t2 - t1:.1f} s")
-    print(disp.stdout)
-    return seq, par, run, disp
+# The smallest chain with each kind of stage the dispatcher runs on a worker: the two-UAV HAPPO
+# policy's train stage, the evaluate point that plays it, its figure. (D-HAPPO's train stage is
+# rebuilt by plain `dvc repro` in tests/test_faults.py, test_a_truncated_checkpoint_...; the
+# heuristics' figures in tests/test_pipeline.py, test_figures_and_results_are_byte_...)
+CHAIN = {"train@happo-fig5_2-0", "evaluate@fig5-2", "fig@fig5"}
+CHAIN_OUTS = ("models/happo/fig5_2", "results/fig5/fig5_2.csv", "figures/fig5.pdf",
+              "figures/fig5.png")
 
 
-def test_dispatch_runs_the_same_stages(builds):
-    seq, par, run, disp = builds
-    ran = {line.split("'")[1] for line in run.stdout.splitlines()
-           if line.startswith("Running stage")}
-    dispatched = {line.split("] ", 1)[1].split()[0] for line in disp.stdout.splitlines()
-                  if line.startswith("[") and "(up to date)" not in line}
-    assert ran == dispatched == set(_out_hashes(seq))
-    assert "dvc status: up to date" in disp.stdout
-
-
-def test_dispatch_gives_the_same_outputs_byte_for_byte(builds):
-    seq, par, _, _ = builds
-    assert _out_hashes(par) == _out_hashes(seq)
-    digests = _digests(seq)
+@pytest.mark.slow
+def test_plain_dvc_repro_gives_the_dispatchers_outputs_byte_for_byte(smoke, smoke_build):
+    """JOBS=1 against the dispatcher: the chain's outputs removed, with the cached copy of its
+    results and DVC's run cache (from either dvc would restore them instead of running the
+    stages; the models are persistent outputs, never restored), plain `dvc repro` reruns
+    exactly the chain, and every out hash of dvc.lock and every figure and result is the
+    dispatcher's again. A chain is enough: each stage computes alone from its deps, the
+    dispatcher only orders them (test_plan_is_stale_stages_and_their_descendants_upstream_first)."""
+    for out in CHAIN_OUTS:
+        path = smoke / out
+        shutil.rmtree(path) if path.is_dir() else path.unlink()
+    dvc_object(smoke / ".dvc" / "cache",
+               lock_md5(smoke, "evaluate@fig5-2", "results/fig5/fig5_2.csv")).unlink()
+    shutil.rmtree(smoke / ".dvc" / "cache" / "runs")
+    assert changed_stages(smoke) == CHAIN | {"report"}   # report reads results/: unchanged
+    #                                                      once the chain is rebuilt
+    run = _dvc(smoke, "repro")
+    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+    assert ran_stages(run.stdout) == CHAIN
+    assert lock_outs(smoke) == lock_outs(smoke_build.path)
+    digests = _digests(smoke_build.path)
     assert any(f.endswith(".pdf") for f in digests) and any(f.endswith(".csv") for f in digests)
-    assert _digests(par) == digests
+    assert _digests(smoke) == digests
 
 
-def test_second_dispatch_does_nothing(builds):
-    _, par, _, _ = builds
-    again = _dispatch(par, "--jobs", "2")
+def test_second_dispatch_does_nothing(smoke):
+    again = _dispatch(smoke, "--jobs", "2")
     assert again.returncode == 0, again.stdout + again.stderr
     assert again.stdout.startswith("0 of "), again.stdout

@@ -1,13 +1,14 @@
-"""DVC used directly, in scratch copies of the project (as tests/test_pipeline.py does):
+"""DVC used directly, in copies of the session's smoke build (tests/conftest.py):
 
 - trained models pushed to a remote are pulled into a fresh clone, and nothing retrains there;
+- from a partly pushed remote (a push cut off part way), a fresh clone pulls what is there and
+  `dvc repro` reruns only the stages whose outputs were missing, to the same figures;
 - an interrupted train stage resumes from its last checkpoint when `dvc repro` runs again, to
   the weights an uninterrupted run reaches;
 - after a sweep edit, plain `dvc repro` (without `make repro`, which rewrites profile.yaml)
   stops at its first stage, saying what changed, with profile.yaml rewritten; a second
   `dvc repro` builds the edited grid.
 """
-import hashlib
 import json
 import os
 import signal
@@ -16,43 +17,25 @@ import time
 from pathlib import Path
 
 import pytest
-import torch
 import yaml
 
-from conftest import BIN, _dvc, copy_project, scratch_copy
-
-STAGE = "train@happo-default-0"          # the smallest train stage of the smoke profile
-
-
-def _env() -> dict:
-    return {**os.environ, "PATH": f"{BIN}{os.pathsep}{os.environ['PATH']}"}
+from conftest import (BIN, STAGE, STAGE_UPDATES, _dvc, _env, checkpoint_update, copy_project,
+                      dvc_object, lock_md5, lock_outs, longer_stage, printed, ran_stages,
+                      same_weights, scratch_copy, sha)
 
 
-def _sha(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
+def _figures(work: Path) -> dict[str, str]:
+    return {p.name: sha(p) for p in sorted((work / "figures").iterdir())}
 
 
-def _same_weights(a: Path, b: Path) -> None:
-    wa = torch.load(a, weights_only=True)["algo"]["actors"]
-    wb = torch.load(b, weights_only=True)["algo"]["actors"]
-    for x, y in zip(wa, wb):
-        for k in x:
-            assert torch.equal(x[k], y[k]), k
-
-
-@pytest.fixture(scope="module")
-def smoke(tmp_path_factory):
-    work = scratch_copy(tmp_path_factory.mktemp("workflow"))
-    run = _dvc(work, "repro")
-    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
-    return work
+def _push(work: Path, remote: Path) -> None:
+    assert _dvc(work, "remote", "add", "-d", "shared", str(remote)).returncode == 0
+    push = _dvc(work, "push")
+    assert push.returncode == 0, push.stdout[-2000:] + push.stderr[-2000:]
 
 
 def test_pushed_models_pull_into_a_fresh_clone_and_nothing_retrains(smoke, tmp_path):
-    remote = tmp_path / "remote"
-    assert _dvc(smoke, "remote", "add", "-d", "shared", str(remote)).returncode == 0
-    push = _dvc(smoke, "push")
-    assert push.returncode == 0, push.stdout[-2000:] + push.stderr[-2000:]
+    _push(smoke, tmp_path / "remote")
     # what a fresh git clone of A has: the tracked files (dvc.lock, the figures and .dvc/config,
     # the remote included), no cache, models, results or executed notebooks
     clone = copy_project(tmp_path / "clone", src=smoke)
@@ -70,44 +53,67 @@ def test_pushed_models_pull_into_a_fresh_clone_and_nothing_retrains(smoke, tmp_p
     assert "Running stage" not in repro.stdout and "up to date" in repro.stdout.lower(), \
         repro.stdout
     ckpt = Path("models/dhappo/default/0/checkpoint.pt")
-    assert _sha(clone / ckpt) == _sha(smoke / ckpt)
+    assert sha(clone / ckpt) == sha(smoke / ckpt)
 
 
-def test_interrupted_train_stage_resumes_from_its_checkpoint(tmp_path):
-    # 10 updates of the smoke profile's 400 env-steps (~5 s each, validation included): long
-    # enough that Ctrl-C lands mid-run (on SIGINT papermill shuts the kernel down, gracefully
-    # first: a run with only seconds left may finish meanwhile)
-    steps = 4000
-    # the stage trains the six-UAV policy, over several settings: experiments.shared_env_steps
-    edit = "    experiments.shared_env_steps: 800\n"
-    work = scratch_copy(tmp_path / "work", edit=lambda text: (
-        text.replace(edit, f"    experiments.shared_env_steps: {steps}\n", 1) if edit in text
-        else pytest.fail(f"params.yaml's smoke profile has no line {edit!r}")))
+@pytest.mark.slow
+def test_a_partly_pushed_remote_pulls_what_it_has_and_repro_reruns_only_the_rest(
+        smoke, smoke_build, tmp_path):
+    """A `dvc push` cut off part way leaves some objects out of the remote: here the checkpoint
+    of one train stage's model folder (its curve.csv and folder listing did arrive) and one
+    evaluate point's results. A fresh clone's `dvc pull` fetches the rest and says what failed
+    (and, failing, checks nothing out); `dvc checkout` puts what arrived in place and names the
+    outputs it lacks; `dvc repro` then reruns exactly those two stages (training is
+    deterministic, so the model and results come back byte for byte and nothing downstream
+    reruns) and the figures are the full run's."""
+    remote = tmp_path / "remote"
+    _push(smoke, remote)
+    model = lock_md5(smoke, "train@happo-fig5_2-0", "models/happo/fig5_2/0")
+    assert model.endswith(".dir")                             # the folder's listing
+    listing = json.loads(dvc_object(remote, model).read_text())
+    ckpt = next(e["md5"] for e in listing if e["relpath"] == "checkpoint.pt")
+    for md5 in (ckpt, lock_md5(smoke, "evaluate@fig6-1.1", "results/fig6/fig6_1.1.csv")):
+        dvc_object(remote, md5).unlink()
+
+    clone = copy_project(tmp_path / "clone", src=smoke)
+    pull = _dvc(clone, "pull")
+    said = pull.stdout + pull.stderr
+    assert pull.returncode != 0, said[-3000:]
+    assert "failed to pull data from the cloud" in said and "2 files failed" in said, said[-3000:]
+    assert not (clone / "models").exists()      # a failed pull checks nothing out (DVC's way)
+    checkout = _dvc(clone, "checkout")          # everything that did arrive; names the rest
+    said = checkout.stdout + checkout.stderr
+    assert "Checkout failed for following targets:\n" in said, said[-3000:]
+    named = said.split("Checkout failed for following targets:\n")[1].split("Is your cache")[0]
+    assert set(named.split()) == {"models/happo/fig5_2/0", "results/fig6/fig6_1.1.csv"}, said
+    assert (clone / "models/dhappo/fig5_2/0/checkpoint.pt").is_file()
+    assert not (clone / "results/fig6/fig6_1.1.csv").exists()
+
+    repro = _dvc(clone, "repro")
+    assert repro.returncode == 0, repro.stdout[-3000:] + repro.stderr[-3000:]
+    assert ran_stages(repro.stdout) == {"train@happo-fig5_2-0", "evaluate@fig6-1.1"}
+    assert lock_outs(clone) == lock_outs(smoke_build.path)
+    assert _figures(clone) == _figures(smoke_build.path)
+    assert _dvc(clone, "status").stdout.strip() == "Data and pipelines are up to date."
+
+
+@pytest.mark.xdist_group("train-stage")            # shares stage_reference with test_faults.py
+def test_interrupted_train_stage_resumes_from_its_checkpoint(tmp_path, stage_reference):
+    # STAGE_UPDATES updates: long enough that Ctrl-C lands mid-run (on SIGINT papermill shuts the
+    # kernel down, gracefully first: a run with only seconds left may finish meanwhile)
+    work = scratch_copy(tmp_path / "work", edit=longer_stage)
     assert STAGE in _dvc(work, "stage", "list").stdout
-    from lain.config import load_params
-    from lain.experiments import policy_params, training_scenarios
-    from lain.marl.checkpoint import CheckpointError, read_checkpoint
-    smoke = load_params(work / "params.yaml", profile="smoke")
-    params, scenarios = policy_params(smoke, "default"), training_scenarios(smoke, "default")
-    assert params.training.total_env_steps == steps
-    n_updates = steps // (params.training.n_envs * params.scenario.slots)
-    assert n_updates == 10 and params.training.checkpoint_every_updates == 1
+    n_updates = STAGE_UPDATES
 
     ckpt = work / "models" / "happo" / "default" / "0" / "checkpoint.pt"
     log = open(tmp_path / "first.log", "w")
     first = subprocess.Popen([str(BIN / "dvc"), "repro", STAGE], cwd=work, env=_env(),
                              stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
-
-    def update() -> int:
-        try:
-            return int(read_checkpoint(ckpt)["update"])
-        except CheckpointError:
-            return 0
     deadline = time.monotonic() + 600
-    while update() < 2:
+    while checkpoint_update(ckpt) < 2:
         assert first.poll() is None, (tmp_path / "first.log").read_text()[-3000:]
         assert time.monotonic() < deadline, "no checkpoint at update 2 in time"
-        time.sleep(0.5)
+        time.sleep(0.2)
     os.killpg(first.pid, signal.SIGINT)                  # Ctrl-C in the terminal
     # On SIGINT papermill asks its kernel (in a session of its own) to shut down gracefully,
     # which a busy kernel may honour only after the cell: kill it too, as a crash would.
@@ -124,59 +130,61 @@ def test_interrupted_train_stage_resumes_from_its_checkpoint(tmp_path):
         if first.poll() is None:
             os.killpg(first.pid, signal.SIGKILL)
         log.close()
-    stopped = update()
+    stopped = checkpoint_update(ckpt)
     time.sleep(3)
-    assert update() == stopped, "training went on after dvc was interrupted"
+    assert checkpoint_update(ckpt) == stopped, "training went on after dvc was interrupted"
     assert 2 <= stopped < n_updates
 
     again = _dvc(work, "repro", STAGE)
     assert again.returncode == 0, again.stdout[-3000:] + again.stderr[-3000:]
     assert f"Running stage '{STAGE}'" in again.stdout
-    nb = json.loads((work / "runs" / "train" / "happo-default-0.ipynb").read_text())
-    printed = "".join("".join(o.get("text", "")) for c in nb["cells"] if c["cell_type"] == "code"
-                      for o in c.get("outputs", []))
-    assert f"resuming from update {stopped} of {n_updates}" in printed, printed[-2000:]
+    said = printed(work / "runs" / "train" / "happo-default-0.ipynb")
+    assert f"resuming from update {stopped} of {n_updates}" in said, said[-2000:]
+    from lain.marl.checkpoint import read_checkpoint
     final = read_checkpoint(ckpt)
     # the curve: the untrained policy's validation, then one row per update
     assert final["update"] == n_updates and len(final["curve"]) == n_updates + 1
-
-    from lain.marl import train
-    ref = train("happo", params, 0, tmp_path / "uninterrupted", progress=False,
-                scenarios=scenarios)                           # as the stage trains it
+    _, ref = stage_reference
     assert ref.updates == n_updates
-    _same_weights(ckpt, ref.checkpoint)
+    same_weights(ckpt, ref.checkpoint)
     assert (work / "models/happo/default/0/curve.csv").read_text() == ref.curve_csv.read_text()
 
 
+@pytest.mark.slow
 def test_a_sweep_edit_stops_plain_dvc_repro_until_profile_yaml_is_updated(smoke):
+    """A UAV count added to Fig. 5: the cheapest edit that adds stages (a policy of its own, of
+    four UAVs; a task size or bandwidth would retrain the six-UAV policy over it, which
+    test_pipeline.py's test_one_changed_sweep_value_reruns_only_what_depends_on_it checks from
+    `dvc status`, the plan dvc then follows)."""
     params, profile = smoke / "params.yaml", smoke / "profile.yaml"
     good, good_profile = params.read_text(), profile.read_text()
-    fig7 = _sha(smoke / "figures" / "fig7.png")
+    fig5 = sha(smoke / "figures" / "fig5.png")
     try:
-        assert "    sweeps.fig7.values: [1.8e7]\n" in good
-        params.write_text(good.replace("    sweeps.fig7.values: [1.8e7]\n",
-                                       "    sweeps.fig7.values: [1.4e7, 1.8e7]\n"))
+        assert "    sweeps.fig5.values: [2, 6]\n" in good
+        params.write_text(good.replace("    sweeps.fig5.values: [2, 6]\n",
+                                       "    sweeps.fig5.values: [2, 4, 6]\n"))
         start = time.monotonic()
         run = _dvc(smoke, "repro")
         said = run.stdout + run.stderr
         assert run.returncode != 0, said[-3000:]
-        assert "settings added: fig7_14000000" in run.stderr, said[-3000:]
+        assert "settings added: fig5_4" in run.stderr, said[-3000:]
         assert ("profile.yaml has been updated; run `dvc repro` again (or `make repro`"
                 in run.stderr), said[-3000:]
         assert "Running stage 'params'" in run.stdout and run.stdout.count("Running stage") == 1
         assert time.monotonic() - start < 120                          # it stops at once
         from lain.experiments import profile_content
         assert yaml.safe_load(profile.read_text()) == profile_content("smoke", params)
-        assert "fig7_14000000" in yaml.safe_load(profile.read_text())["settings"]
-        assert _sha(smoke / "figures" / "fig7.png") == fig7           # nothing redrawn
+        assert "fig5_4" in yaml.safe_load(profile.read_text())["settings"]
+        assert sha(smoke / "figures" / "fig5.png") == fig5           # nothing redrawn
 
         second = _dvc(smoke, "repro")
         assert second.returncode == 0, second.stdout[-3000:] + second.stderr[-3000:]
-        # one policy per UAV count: the six-UAV policy is retrained over the new bandwidth too
-        for stage in ("train@happo-default-0", "train@dhappo-default-0",
-                      "evaluate@fig7-14000000", "fig@fig7"):
-            assert f"Running stage '{stage}'" in second.stdout, stage
-        assert (smoke / "results" / "fig7" / "fig7_14000000.csv").exists()
+        ran = ran_stages(second.stdout)
+        # one policy per UAV count: the new count's own, and no other policy, is trained
+        assert {"train@happo-fig5_4-0", "train@dhappo-fig5_4-0", "evaluate@fig5-4",
+                "fig@fig5"} <= ran, sorted(ran)
+        assert not {s for s in ran if s.startswith("train") and "fig5_4" not in s}, sorted(ran)
+        assert (smoke / "results" / "fig5" / "fig5_4.csv").exists()
         assert _dvc(smoke, "repro").stdout.count("Running stage") == 0
     finally:
         params.write_text(good)

@@ -1,8 +1,9 @@
-"""The smoke pipeline through dvc.yaml, in a scratch copy of the project.
+"""The smoke pipeline through dvc.yaml, in a scratch copy of the project (built once per session
+by the dispatcher, tests/conftest.py; a test that runs dvc works in a private copy of it).
 
-Produces every figure file, a second `dvc repro` does nothing, rebuilt figures are
-byte-identical, and a broken params.yaml stops the pipeline with the ConfigError message while
-the earlier outputs stay as they were.
+Produces every figure file, a second `dvc repro` does nothing, figures rebuilt by plain
+`dvc repro` are byte-identical to the dispatcher's, and a broken params.yaml stops the pipeline
+with the ConfigError message while the earlier outputs stay as they were.
 """
 import hashlib
 import subprocess
@@ -12,7 +13,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from conftest import _dvc
+from conftest import _dvc, changed_stages
 
 
 def _digests(folder: Path) -> dict[str, str]:
@@ -20,12 +21,8 @@ def _digests(folder: Path) -> dict[str, str]:
             for p in sorted(folder.iterdir()) if p.suffix in (".pdf", ".png", ".md", ".csv")}
 
 
-@pytest.fixture
-def smoke(smoke_build):
-    return smoke_build[0]
-
-
-def test_every_figure_is_produced(smoke):
+def test_every_figure_is_produced(smoke_build):
+    smoke = smoke_build.path                         # read only: the shared build
     for name in ("fig4", "fig5", "fig6", "fig7", "explore_map", "baselines_fig5"):
         for ext in (".pdf", ".png"):
             assert (smoke / "figures" / f"{name}{ext}").stat().st_size > 0
@@ -46,7 +43,10 @@ def test_second_run_is_a_no_op(smoke):
     assert again.returncode == 0 and "Running stage" not in again.stdout, again.stdout
 
 
+@pytest.mark.slow
 def test_figures_and_results_are_byte_identical_when_rebuilt(smoke):
+    # the build is the dispatcher's (workers of a Dask cluster); this rebuild is plain
+    # `dvc repro` (JOBS=1): the heuristics' figures and one evaluate point, the same bytes
     before = _digests(smoke / "figures"), _digests(smoke / "results" / "fig6")
     run = _dvc(smoke, "repro", "--single-item", "--force", "explore", "baselines",
                "evaluate@fig6-1.1")
@@ -68,13 +68,6 @@ def test_broken_params_stop_with_config_error(smoke):
         params.write_text(good)
 
 
-def _changed_stages(cwd: Path) -> set[str]:
-    import json
-    status = _dvc(cwd, "status", "--json")
-    assert status.returncode == 0, status.stderr[-2000:]
-    return set(json.loads(status.stdout or "{}"))
-
-
 @pytest.mark.parametrize("old, new, stale", [
     # a UAV count has its own policy: only its runs and point
     ("    sweeps.fig5.values: [2, 6]\n", "    sweeps.fig5.values: [4, 6]\n",
@@ -93,12 +86,12 @@ def test_one_changed_sweep_value_reruns_only_what_depends_on_it(smoke, old, new,
         params.write_text(good.replace(old, new))
         subprocess.run([sys.executable, "-m", "lain.experiments", "smoke"], cwd=smoke, check=True)
         assert _dvc(smoke, "repro", "params").returncode == 0
-        assert _changed_stages(smoke) == stale | {"baselines", "report"}
+        assert changed_stages(smoke) == stale | {"baselines", "report"}
     finally:
         params.write_text(good)
         profile.write_text(good_profile)
         assert _dvc(smoke, "repro", "params").returncode == 0
-    assert _changed_stages(smoke) == set()
+    assert changed_stages(smoke) == set()
 
 
 def test_python_bytecode_beside_the_code_leaves_the_stages_up_to_date(smoke):
@@ -108,6 +101,6 @@ def test_python_bytecode_beside_the_code_leaves_the_stages_up_to_date(smoke):
     junk = cache / "junk.cpython-311.pyc"
     junk.write_bytes(b"\0" * 16)
     try:
-        assert _changed_stages(smoke) == set()
+        assert changed_stages(smoke) == set()
     finally:
         junk.unlink()

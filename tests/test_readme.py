@@ -120,4 +120,11 @@ def test_results_block_states_the_numbers_and_the_verdicts(params):
     assert "D-HAPPO - HAPPO +0.0 pts to +10.0 pts (1 ahead, 1 tied)" in text
     assert "D-HAPPO - the better yardstick -5.0 pts to +15.0 pts (1 ahead, 1 behind)" in text
     assert "1 confirmed, 2 tie, of 3." in text
-    assert table.to_markdown(index=False) in text
+    assert readme.markdown_table(table) in text
+    assert "| a | p | o | confirmed | r |" in text.splitlines()
+
+
+def test_markdown_table_by_hand():
+    df = pd.DataFrame({"claim": ["x|y", "z"], "verdict": ["tie", "confirmed"]})
+    assert readme.markdown_table(df) == ("| claim | verdict |\n|---|---|\n| x\\|y | tie |\n"
+                                         "| z | confirmed |")

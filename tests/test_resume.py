@@ -204,7 +204,8 @@ def test_the_fingerprint_covers_every_lain_module_training_imports():
             "print(' '.join(sorted(m for m in sys.modules if m.startswith('lain'))))\n")
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
                          check=True, timeout=300).stdout.split()
-    covered = {"lain", "lain.config"}                  # config: reaches a run via its params
+    covered = {"lain", "lain.config",                  # config: reaches a run via its params
+               "lain.atomic"}                          # atomic: how files are written, no weight
     for rel in TRAINING_CODE:
         covered |= ({f"lain.marl.{p.stem}" for p in (ROOT / "lain" / rel).glob("*.py")}
                     | {"lain.marl"} if rel == "marl" else {f"lain.{Path(rel).stem}"})

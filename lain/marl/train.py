@@ -26,6 +26,7 @@ import pandas as pd
 import torch
 from tqdm.auto import tqdm
 
+from lain.atomic import write_csv
 from lain.config import Params, Scenario
 from lain.decisions import decision_dims
 from lain.marl.acting import decide_tasks
@@ -53,7 +54,8 @@ EnvFactory = Callable[[int], Any]      # update index -> a BatchedEnv-like objec
 # The source a run's weights depend on besides its identity (the params): what training imports
 # from lain, as paths under lain/. The same list as the train stages' code deps in dvc.yaml
 # (tested), so that "same code" means the same to dvc and to a resumed run. config.py is not in
-# it: what it decides reaches a run through the params in its identity.
+# it: what it decides reaches a run through the params in its identity; nor is atomic.py, which
+# writes the files and decides nothing in them.
 TRAINING_CODE = ("marl", "env.py", "world.py", "channel.py", "energy.py", "auction.py",
                  "assigners.py", "decisions.py", "decision_kernels.py", "experiments.py")
 # What train() does with a checkpoint in out_dir it cannot simply continue (see train()).
@@ -384,12 +386,6 @@ class TrainResult:
         return pd.read_csv(self.curve_csv)
 
 
-def _write_curve(path: Path, rows: list[dict]) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    pd.DataFrame(rows).to_csv(tmp, index=False)
-    tmp.replace(path)
-
-
 def train(method: str, params: Params, seed: int, out_dir: str | Path, *, progress: bool = True,
           make_env: EnvFactory | None = None, foreign: str = "raise",
           scenarios: Sequence[Scenario] | None = None) -> TrainResult:
@@ -435,7 +431,7 @@ def train(method: str, params: Params, seed: int, out_dir: str | Path, *, progre
               disable=not progress, desc=method, unit="step", dynamic_ncols=True) as bar:
         while runner.update_idx < n_updates:
             row = runner.run_update()
-            _write_curve(curve_csv, runner.curve)
+            write_csv(pd.DataFrame(runner.curve), curve_csv)
             if runner.update_idx % cfg.checkpoint_every_updates == 0 or \
                     runner.update_idx == n_updates:
                 runner.save(ckpt)
@@ -443,7 +439,7 @@ def train(method: str, params: Params, seed: int, out_dir: str | Path, *, progre
             bar.set_postfix(reward=f"{row['episode_reward']:.2f}",
                             completion=f"{row['completion_ratio']:.3f}")
     if runner.curve:
-        _write_curve(curve_csv, runner.curve)
+        write_csv(pd.DataFrame(runner.curve), curve_csv)
     if not ckpt.exists():
         runner.save(ckpt)
     return TrainResult(out, ckpt, curve_csv, runner.update_idx, runner.env_steps)
