@@ -18,7 +18,10 @@ export PATH := $(abspath $(BIN)):$(PATH)
 
 $(STAMP): environment.lock pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	$(BIN)/pip install --quiet --disable-pip-version-check -r environment.lock
+	$(BIN)/pip install --quiet --disable-pip-version-check --no-compile -r environment.lock
+	# Byte-compiled on every core (pip does it on one). Only a cache: a file that does not
+	# compile for this Python (torch ships one for 3.12) is compiled, or fails, where imported.
+	$(BIN)/python -m compileall -q -j 0 $(VENV)/lib > /dev/null || true
 	$(BIN)/pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
 	$(BIN)/dvc config core.analytics false
 	touch $(STAMP)

@@ -12,7 +12,6 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
-import seaborn as sns
 from matplotlib.ticker import FuncFormatter
 
 from lain.atomic import save_figure
@@ -38,6 +37,9 @@ def style(method: str) -> tuple:
 
 
 def setup() -> None:
+    # Imported here: the processes that only compute with this module (lain.claims' intervals)
+    # do not pay seaborn's import.
+    import seaborn as sns
     sns.set_theme(style="whitegrid", context="paper")
     plt.rcParams.update({"svg.hashsalt": "lain", "figure.dpi": 100, "savefig.dpi": 150})
 

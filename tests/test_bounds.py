@@ -152,14 +152,15 @@ def test_bound_dominates_every_policy(params, seed, n_uavs, k_pull, size, bandwi
     methods = {m: None for m in NO_CHECKPOINT} | {"naive": naive_earliest_finish}
     for name, off in methods.items():
         env = run_method(p, name, 2, seed, off)
-        for pull, bw in (("fifo", False), ("any", False), ("fifo", True), ("any", True)):
-            b = episode_bounds(env, pull, bw)
+        bounds = {(pull, bw): episode_bounds(env, pull, bw)     # each LP solved once
+                  for pull in ("fifo", "any") for bw in (False, True)}
+        for (pull, bw), b in bounds.items():
             assert (b.bound_tasks >= b.n_succeeded - 1e-6).all(), (name, pull, bw, b)
             assert (b.bound_bits >= b.bits_succeeded * (1 - 1e-9) - 1e-3).all(), (name, pull, bw)
             assert (b.n_succeeded == b.n_succeeded_ledger).all()
         # Fifo is one feasible pull of the "any" relaxation.
-        assert (episode_bounds(env, "any").bound_tasks
-                >= episode_bounds(env, "fifo").bound_tasks - 1e-6).all()
+        assert (bounds["any", False].bound_tasks
+                >= bounds["fifo", False].bound_tasks - 1e-6).all()
 
 
 def test_bound_dominates_a_learned_policy(params, tmp_path):
