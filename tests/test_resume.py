@@ -191,13 +191,17 @@ def test_the_pipeline_restarts_and_the_fingerprint_covers_what_dvc_tracks():
 
 
 def test_the_fingerprint_covers_every_lain_module_training_imports():
+    """One update and a validation, as a run does them, in a fresh process; on a 10-slot
+    scenario with small networks: which modules a run imports does not depend on its sizes."""
     import subprocess
     import sys
     code = ("import sys\n"
-            "from lain.config import load_params\n"
+            "from lain.config import load_params, with_overrides\n"
             "from lain.experiments import setting_params, training_scenarios\n"
             "from lain.marl.train import Runner\n"
-            "s = load_params('params.yaml', profile='smoke')\n"
+            "s = with_overrides(load_params('params.yaml', profile='smoke'), {\n"
+            "    'scenario.slots': 10, 'scenario.epoch_slots': 5, 'training.n_envs': 1,\n"
+            "    'training.hidden': 16, 'training.latent_dim': 4, 'training.minibatch_size': 8})\n"
             "p = setting_params(s, 'default')\n"
             "r = Runner('dhappo', p, 0, scenarios=training_scenarios(s, 'default'))\n"
             "ro, _ = r.collect(); r.learn(ro); r.validate()\n"
