@@ -240,7 +240,7 @@ profiles:                     # dotted overrides; `make repro PROFILE=smoke` sel
     sweeps.fig5.values: [2, 6]
     sweeps.fig6.values: [1.1]
     sweeps.fig7.values: [1.8e7]
-  default:                    # what `make repro` runs: ~1.5 h on 2 cores of the faster machine, ~2.5 h on the slower (estimated; docs/budgets.md)
+  default:                    # what `make repro` runs: ~1.5 h on 2 cores of the faster machine, ~2.5-3.5 h on the slower (estimated; docs/budgets.md)
     # Fig. 4 without hidden 512 and 1024 (~10x and ~30x a default run's cost) and without the
     # SELU and leaky-ReLU activations: Fig. 4's 12 runs x 3 seeds are already ~half of the
     # pipeline's time (a D-HAPPO run on one setting: ~130 s on the faster machine). The paper profile runs them.
