@@ -227,14 +227,17 @@ experiments:                  # what the pipeline trains (lain/experiments.py)
     lat_128: {panel: latent_dim, overrides: {training.latent_dim: 128}}
 
 profiles:                     # dotted overrides; `make repro PROFILE=smoke` selects one
-  smoke:                      # CI: the whole pipeline in minutes
+  smoke:                      # CI: the whole pipeline in minutes; its numbers show that the stages run, not what they find
     evaluation.episodes: 2
     experiments.seeds: [0]
     experiments.fig4_variants: [act_relu, lat_16]
+    scenario.slots: 50               # two auction epochs: an episode's every mechanism, at half the cost
     training.n_envs: 4
-    training.total_env_steps: 400    # one update per run: the pipeline and its outputs, not learning
-    experiments.shared_env_steps: 400
-    experiments.derived_env_steps: 400
+    training.hidden: 32              # small networks: a stage's cost is then mostly DVC, papermill and imports
+    training.latent_dim: 8
+    training.total_env_steps: 200    # one update per run (4 x 50): the pipeline and its outputs, not learning
+    experiments.shared_env_steps: 200
+    experiments.derived_env_steps: 200
     training.checkpoint_every_updates: 1
     training.eval_every_updates: 1
     sweeps.fig5.values: [2, 6]

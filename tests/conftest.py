@@ -47,13 +47,14 @@ def pytest_collection_modifyitems(config, items):
 
 def pytest_sessionstart(session):
     """Compile lain's numba kernels into lain/__pycache__ once, before any worker starts (each
-    process that finds no cache compiles them again: ~30 s of a core for D-HAPPO's); the scratch
-    copies below start with that cache (scratch_copy)."""
+    process that finds no cache compiles them again: ~40 s of a core for the learners'), in two
+    processes that share few kernels; the scratch copies below start with that cache
+    (scratch_copy)."""
     if hasattr(session.config, "workerinput"):           # an xdist worker: the controller did
         return
-    runs = [subprocess.Popen([sys.executable, str(ROOT / "tests" / "warm_kernels.py"), method],
+    runs = [subprocess.Popen([sys.executable, str(ROOT / "tests" / "warm_kernels.py"), group],
                              cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-            for method in ("happo", "dhappo")]
+            for group in ("learners", "heuristics")]
     for run in runs:
         out, _ = run.communicate(timeout=900)
         if run.returncode != 0:
@@ -237,16 +238,17 @@ def fill(fs: Path, leave: int) -> Path:
 # compare with one uninterrupted run, so they share an xdist group and this fixture)
 STAGE = "train@happo-default-0"          # the smallest train stage of the smoke profile
 STAGE_UPDATES = 4
-_SHARED_STEPS = "    experiments.shared_env_steps: 400\n"
+UPDATE_STEPS = 200                       # env-steps of one update: training.n_envs x scenario.slots
+_SHARED_STEPS = f"    experiments.shared_env_steps: {UPDATE_STEPS}\n"
 
 
 def longer_stage(text: str) -> str:
     """params.yaml's text with the smoke profile's six-UAV policy (what STAGE trains) trained
-    for STAGE_UPDATES updates of 400 env-steps (~5 s each, validation included)."""
+    for STAGE_UPDATES updates (~1-2 s each, validation included)."""
     if _SHARED_STEPS not in text:
         pytest.fail(f"params.yaml's smoke profile has no line {_SHARED_STEPS!r}")
     return text.replace(_SHARED_STEPS,
-                        f"    experiments.shared_env_steps: {STAGE_UPDATES * 400}\n", 1)
+                        f"    experiments.shared_env_steps: {STAGE_UPDATES * UPDATE_STEPS}\n", 1)
 
 
 @pytest.fixture(scope="session")
@@ -260,7 +262,7 @@ def stage_reference(tmp_path_factory):
     (folder / "params.yaml").write_text(longer_stage((ROOT / "params.yaml").read_text()))
     smoke = load_params(folder / "params.yaml", profile="smoke")
     params, scenarios = policy_params(smoke, "default"), training_scenarios(smoke, "default")
-    assert params.training.total_env_steps == STAGE_UPDATES * 400
+    assert params.training.total_env_steps == STAGE_UPDATES * UPDATE_STEPS
     assert params.training.total_env_steps // (params.training.n_envs * params.scenario.slots) \
         == STAGE_UPDATES and params.training.checkpoint_every_updates == 1
     return params, train("happo", params, 0, folder / "run", progress=False, scenarios=scenarios)

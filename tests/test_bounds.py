@@ -142,8 +142,12 @@ def test_hand_made_episode_dispatch_capacity(params):
        dmax=st.integers(1, 3), rate=st.floats(1.0, 6.0))
 def test_bound_dominates_every_policy(params, seed, n_uavs, k_pull, size, bandwidth, dmax, rate):
     # Two large areas (UAVs get inside within the few slots), tasks up to 12 Mbit: the
-    # dispatch capacity, the deadlines or the CPUs bind, depending on the draw.
+    # dispatch capacity, the deadlines or the CPUs bind, depending on the draw. obs-rule and
+    # random-mix choose their weights and p on 2 validation episodes (not 16): whatever they
+    # choose, they are policies that the bound must dominate, and the search was most of the
+    # test's time.
     p = with_overrides(params, {
+        "evaluation.episodes": 2,
         "scenario.slots": 8, "scenario.epoch_slots": 4, "scenario.n_uavs": n_uavs,
         "scenario.k_pull": k_pull, "scenario.task.size_mean_mbit": size,
         "scenario.channel.bandwidth_hz": bandwidth, "scenario.task.deadline_slots_max": dmax,

@@ -1,7 +1,7 @@
 """Figures: shown inline when a notebook runs, saved byte-stable, drawn in display units.
 
-The notebooks run with their default (smoke) parameters, their outputs redirected into pytest's
-tmp_path, so nothing is written into the repository.
+The notebooks are read as their stages ran them (papermill) in the session's smoke build
+(tests/conftest.py), so nothing is written into the repository.
 """
 import json
 import os
@@ -22,23 +22,17 @@ def _images(nb: dict) -> list[int]:
             for o in c.get("outputs", []) if "image/png" in o.get("data", {})]
 
 
-@pytest.mark.parametrize("name, params, n_figures", [
-    ("fig5", {"results_dir": "results", "out_dir": "figures"}, 1),
-    ("explore", {"out_dir": "figures"}, 2),
-])
-def test_figure_notebook_shows_each_figure_once(tmp_path, name, params, n_figures):
-    import papermill as pm
-    params = {k: str(tmp_path / v) for k, v in params.items()}
-    out = tmp_path / f"{name}.ipynb"
-    pm.execute_notebook(str(ROOT / "notebooks" / f"{name}.ipynb"), str(out), parameters=params,
-                        kernel_name="python3", cwd=str(ROOT), progress_bar=False,
-                        log_output=False)
-    nb = json.loads(out.read_text(encoding="utf-8"))
+@pytest.mark.parametrize("name, n_figures", [("fig5", 1), ("explore", 2)])
+def test_figure_notebook_shows_each_figure_once(smoke_build, name, n_figures):
+    """The executed notebook of the stage (runs/NAME.ipynb, what papermill wrote) shows each
+    figure it saved once: a figure saved and then shown again by the cell's end would be two."""
+    build = smoke_build.path                          # read only: the shared build
+    nb = json.loads((build / "runs" / f"{name}.ipynb").read_text(encoding="utf-8"))
     images = _images(nb)
     assert images, f"{name}: no cell output has image/png data"
     assert len(images) == n_figures, f"{name}: {len(images)} images for {n_figures} figures"
-    saved = sorted(p.name for p in (tmp_path / "figures").iterdir())
-    assert sum(p.endswith(".png") for p in saved) == n_figures, saved
+    saved = sorted(p.name for p in (build / "figures").glob(f"{name}*.png"))
+    assert len(saved) == n_figures, saved
 
 
 @pytest.mark.parametrize("mplbackend", [None, "svg"])
