@@ -19,9 +19,10 @@ export PATH := $(abspath $(BIN)):$(PATH)
 $(STAMP): environment.lock pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --disable-pip-version-check --no-compile -r environment.lock
-	# Byte-compiled on every core (pip does it on one). Only a cache: a file that does not
-	# compile for this Python (torch ships one for 3.12) is compiled, or fails, where imported.
-	$(BIN)/python -m compileall -q -j 0 $(VENV)/lib > /dev/null || true
+	# Byte-compiled on every core (pip does it on one), the packages' own test suites left out
+	# (nothing imports them; a quarter of the files). Only a cache: a file that does not compile
+	# for this Python (torch ships one for 3.12) is compiled, or fails, where imported.
+	$(BIN)/python -m compileall -q -j 0 -x '/tests?/' $(VENV)/lib > /dev/null || true
 	$(BIN)/pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
 	$(BIN)/dvc config core.analytics false
 	touch $(STAMP)
@@ -53,6 +54,9 @@ PYTEST := $(BIN)/pytest -p no:cacheprovider \
 	$(if $(filter 1,$(JOBS)),,-n $(JOBS) --dist loadgroup --no-loadscope-reorder)
 NBVAL := --nbval-lax --nbval-current-env --nbval-sanitize-with tests/nbval_sanitize.cfg
 test: venv
+	# lain byte-compiled first: with PYTHONDONTWRITEBYTECODE set, each of the tests' hundreds of
+	# processes would compile it again.
+	$(BIN)/python -m compileall -q lain > /dev/null
 	$(PYTEST) $(NBVAL) --durations=10 tests
 
 # Rewrite the reference copies: run each notebook with a tagged cell and store only those cells'

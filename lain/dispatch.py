@@ -24,9 +24,9 @@ cluster):
    final `dvc repro`, which would silently do the leftover work sequentially and hide a
    dispatch bug).
 
-Clusters: a LocalCluster of `--jobs` single-threaded worker processes (default); a running
-scheduler (`--scheduler ADDRESS`: workers on other nodes must see the workspace at the same
-path, a shared filesystem); or SLURM (`--slurm`, dask-jobqueue, one core per job). With
+Clusters: a LocalCluster of `--jobs` single-threaded workers, threads of this process
+(default); a running scheduler (`--scheduler ADDRESS`: workers on other nodes must see the
+workspace at the same path, a shared filesystem); or SLURM (`--slurm`, dask-jobqueue, one core per job). With
 `--jobs 1` and neither, it runs a plain `dvc repro` (the same result, no Dask).
 """
 from __future__ import annotations
@@ -183,9 +183,10 @@ def run_stage(root: str, stage: str, *upstream) -> dict:
 def local_cluster(jobs: int):
     from distributed import LocalCluster
 
-    # One single-threaded process per job: a stage is a subprocess, the worker only waits on it.
-    # No memory limit (the worker's own memory is tiny; the stage's is not its to manage).
-    return LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True, memory_limit=0,
+    # One single-threaded worker per job, as threads of this process: a stage is a subprocess
+    # that the worker only waits on, so worker processes would only add their start (~1 s of a
+    # core each). No memory limit (the stage's memory is not the worker's to manage).
+    return LocalCluster(n_workers=jobs, threads_per_worker=1, processes=False, memory_limit=0,
                         dashboard_address=None)
 
 
