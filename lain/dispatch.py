@@ -26,8 +26,8 @@ cluster):
 
 Clusters: a LocalCluster of `--jobs` single-threaded workers, threads of this process
 (default); a running scheduler (`--scheduler ADDRESS`: workers on other nodes must see the
-workspace at the same path, a shared filesystem); or SLURM (`--slurm`, dask-jobqueue, one core per job). With
-`--jobs 1` and neither, it runs a plain `dvc repro` (the same result, no Dask).
+workspace at the same path, a shared filesystem); or SLURM (`--slurm`, dask-jobqueue, one core
+per job). With `--jobs 1` and neither, it runs a plain `dvc repro` (the same result, no Dask).
 """
 from __future__ import annotations
 
@@ -123,8 +123,8 @@ def plan(deps: dict[str, list[str]], stale: set[str]) -> Plan:
 def prune_lock(root: str | Path) -> list[str]:
     """Remove from dvc.lock the records of stages that dvc.yaml no longer defines; return their
     names. DVC keeps such records (a matrix entry dropped from a profile, a renamed stage)
-    forever, and every `dvc` call parses the whole lock file (its round trip in pure-Python YAML, under the
-    repository lock) two or three times, so they slow every stage's start. Only the named
+    forever, and every `dvc` call parses the whole lock file (the round trip in pure-Python
+    YAML, under the repository lock) two or three times, so they slow every stage's start. Only the named
     records are removed, with DVC's own round-trip writer, under the repository lock; a stage
     that comes back later is restored from DVC's run cache or rerun."""
     from dvc.repo import Repo
