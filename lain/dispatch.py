@@ -124,9 +124,9 @@ def prune_lock(root: str | Path) -> list[str]:
     """Remove from dvc.lock the records of stages that dvc.yaml no longer defines; return their
     names. DVC keeps such records (a matrix entry dropped from a profile, a renamed stage)
     forever, and every `dvc` call parses the whole lock file (the round trip in pure-Python
-    YAML, under the repository lock) two or three times, so they slow every stage's start. Only the named
-    records are removed, with DVC's own round-trip writer, under the repository lock; a stage
-    that comes back later is restored from DVC's run cache or rerun."""
+    YAML, under the repository lock) two or three times, so they slow every stage's start.
+    Only the named records are removed, with DVC's own round-trip writer, under the repository
+    lock; a stage that comes back later is restored from DVC's run cache or rerun."""
     from dvc.repo import Repo
     from dvc.utils.serialize import modify_yaml
 
