@@ -49,9 +49,12 @@ repro: venv profile.yaml
 # every notebook run by nbval from its reference copy in tests/notebooks (the same cells,
 # tests/test_nbrefs.py): the cells tagged nbval-check-output must print what the copy stored
 # (machine-dependent text sanitised by tests/nbval_sanitize.cfg), the others must run.
-# `make test JOBS=1` runs them one at a time.
-PYTEST := $(BIN)/pytest -p no:cacheprovider \
-	$(if $(filter 1,$(JOBS)),,-n $(JOBS) --dist loadgroup --no-loadscope-reorder)
+# `make test JOBS=1` runs them one at a time. Only the plugins the tests use are loaded: pytest
+# rewrites the asserts of every module of an auto-loaded plugin's package as it is imported
+# (hypothesis, hydra's and anyio's plugins), in each worker, again on every run when
+# PYTHONDONTWRITEBYTECODE is set (no cache is written).
+PYTEST := $(BIN)/pytest -p no:cacheprovider --disable-plugin-autoload -p xdist -p nbval \
+	-p hypothesispytest $(if $(filter 1,$(JOBS)),,-n $(JOBS) --dist loadgroup --no-loadscope-reorder)
 NBVAL := --nbval-lax --nbval-current-env --nbval-sanitize-with tests/nbval_sanitize.cfg
 test: venv
 	# lain byte-compiled first: with PYTHONDONTWRITEBYTECODE set, each of the tests' hundreds of

@@ -1,6 +1,8 @@
 # Every figure is rebuilt by `dvc repro` from parameterised notebooks run by papermill.
 # profile.yaml selects the profile of params.yaml (`make repro PROFILE=smoke` writes it).
 # Executed notebooks and results are cached outs; figures are small outs kept in git.
+# `--engine lain`: papermill's engine, the kernel stopped at once after the last cell
+# (lain/papermill_engine.py).
 vars:
   - profile.yaml
 
@@ -26,8 +28,8 @@ stages:
 
   table2:
     cmd: >-
-      papermill notebooks/table2.ipynb runs/table2.ipynb -k python3 --cwd . --log-level ERROR
-      -p profile ${profile} -p out figures/table2.md
+      papermill notebooks/table2.ipynb runs/table2.ipynb -k python3 --engine lain --cwd .
+      --log-level ERROR -p profile ${profile} -p out figures/table2.md
     deps:
       - runs/resolved/sections/scenario.json
       - runs/resolved/sections/training.json
@@ -41,8 +43,8 @@ stages:
 
   explore:
     cmd: >-
-      papermill notebooks/explore.ipynb runs/explore.ipynb -k python3 --cwd . --log-level ERROR
-      -p profile ${profile} -p out_dir figures
+      papermill notebooks/explore.ipynb runs/explore.ipynb -k python3 --engine lain --cwd .
+      --log-level ERROR -p profile ${profile} -p out_dir figures
     deps:
       - runs/resolved/sections/scenario.json
       - runs/resolved/sections/baselines.json
@@ -64,7 +66,7 @@ stages:
 
   baselines:
     cmd: >-
-      papermill notebooks/baselines.ipynb runs/baselines.ipynb -k python3 --cwd .
+      papermill notebooks/baselines.ipynb runs/baselines.ipynb -k python3 --engine lain --cwd .
       --log-level ERROR -p profile ${profile} -p out_dir figures -p results_dir results
     deps:
       - runs/resolved/sections/scenario.json
@@ -105,9 +107,9 @@ stages:
       seed: ${seeds}
     cmd: >-
       papermill notebooks/train.ipynb runs/train/${item.method}-${item.setting}-${item.seed}.ipynb
-      -k python3 --cwd . --log-level ERROR -p profile ${profile} -p method ${item.method}
-      -p setting ${item.setting} -p seed ${item.seed} -p progress False -p foreign restart
-      -p out_dir models/${item.method}/${item.setting}/${item.seed}
+      -k python3 --engine lain --cwd . --log-level ERROR -p profile ${profile}
+      -p method ${item.method} -p setting ${item.setting} -p seed ${item.seed} -p progress False
+      -p foreign restart -p out_dir models/${item.method}/${item.setting}/${item.seed}
     deps:
       - runs/resolved/policies/${item.setting}.json
       - notebooks/train.ipynb
@@ -132,8 +134,8 @@ stages:
     matrix:
       variant: ${fig4_variants}
     cmd: >-
-      papermill notebooks/train.ipynb runs/train/fig4-${item.variant}.ipynb
-      -k python3 --cwd . --log-level ERROR -p profile ${profile} -p method dhappo
+      papermill notebooks/train.ipynb runs/train/fig4-${item.variant}.ipynb -k python3
+      --engine lain --cwd . --log-level ERROR -p profile ${profile} -p method dhappo
       -p variant ${item.variant} -p every_seed True -p progress False -p foreign restart
       -p out_dir models/fig4/${item.variant}
     deps:
@@ -162,9 +164,10 @@ stages:
       seed: ${seeds}
     cmd: >-
       papermill notebooks/train.ipynb runs/train/${item.method}-derived-${item.seed}.ipynb
-      -k python3 --cwd . --log-level ERROR -p profile ${profile} -p method ${item.method}
-      -p setting default -p derived True -p seed ${item.seed} -p progress False
-      -p foreign restart -p out_dir models/${item.method}-derived/default/${item.seed}
+      -k python3 --engine lain --cwd . --log-level ERROR -p profile ${profile}
+      -p method ${item.method} -p setting default -p derived True -p seed ${item.seed}
+      -p progress False -p foreign restart
+      -p out_dir models/${item.method}-derived/default/${item.seed}
     deps:
       - runs/resolved/derived.json
       - notebooks/train.ipynb
@@ -189,9 +192,10 @@ stages:
     foreach: ${points}
     do:
       cmd: >-
-        papermill notebooks/evaluate.ipynb runs/evaluate/${key}.ipynb -k python3 --cwd .
-        --log-level ERROR -p profile ${profile} -p sweep ${item.sweep} -p setting ${item.setting}
-        -p require_checkpoints True -p out results/${item.sweep}/${item.setting}.csv
+        papermill notebooks/evaluate.ipynb runs/evaluate/${key}.ipynb -k python3 --engine lain
+        --cwd . --log-level ERROR -p profile ${profile} -p sweep ${item.sweep}
+        -p setting ${item.setting} -p require_checkpoints True
+        -p out results/${item.sweep}/${item.setting}.csv
       deps:
         - runs/resolved/points/${key}.json
         - runs/resolved/settings/${item.setting}.json
@@ -209,8 +213,8 @@ stages:
   # Fig. 4's orderings are judged on (the validation episodes chose the training settings).
   evaluate_fig4:
     cmd: >-
-      papermill notebooks/evaluate_runs.ipynb runs/evaluate_fig4.ipynb -k python3 --cwd .
-      --log-level ERROR -p profile ${profile} -p runs fig4 -p require_checkpoints True
+      papermill notebooks/evaluate_runs.ipynb runs/evaluate_fig4.ipynb -k python3 --engine lain
+      --cwd . --log-level ERROR -p profile ${profile} -p runs fig4 -p require_checkpoints True
       -p out results/fig4.csv
     deps:
       - runs/resolved/settings/default.json
@@ -227,8 +231,8 @@ stages:
   # episodes: rows of the learners table beside the default (paper-observation) learners.
   evaluate_derived:
     cmd: >-
-      papermill notebooks/evaluate_runs.ipynb runs/evaluate_derived.ipynb -k python3 --cwd .
-      --log-level ERROR -p profile ${profile} -p runs derived -p require_checkpoints True
+      papermill notebooks/evaluate_runs.ipynb runs/evaluate_derived.ipynb -k python3 --engine lain
+      --cwd . --log-level ERROR -p profile ${profile} -p runs derived -p require_checkpoints True
       -p out results/derived.csv
     deps:
       - runs/resolved/settings/default.json
@@ -244,8 +248,8 @@ stages:
 
   fig4:
     cmd: >-
-      papermill notebooks/fig4.ipynb runs/fig4.ipynb -k python3 --cwd . --log-level ERROR
-      -p profile ${profile} -p out_dir figures
+      papermill notebooks/fig4.ipynb runs/fig4.ipynb -k python3 --engine lain --cwd .
+      --log-level ERROR -p profile ${profile} -p out_dir figures
     deps:
       - runs/resolved/sections/experiments.json
       - runs/resolved/sections/training.json
@@ -264,8 +268,8 @@ stages:
     foreach: [fig5, fig6, fig7]
     do:
       cmd: >-
-        papermill notebooks/${item}.ipynb runs/${item}.ipynb -k python3 --cwd . --log-level ERROR
-        -p profile ${profile} -p results_dir results -p out_dir figures
+        papermill notebooks/${item}.ipynb runs/${item}.ipynb -k python3 --engine lain --cwd .
+        --log-level ERROR -p profile ${profile} -p results_dir results -p out_dir figures
       deps:
         - runs/resolved/sweeps/${item}.json
         - notebooks/${item}.ipynb
@@ -283,8 +287,8 @@ stages:
   # into README.md by `python -m lain.readme`, which `make repro` runs after dvc).
   report:
     cmd: >-
-      papermill notebooks/report.ipynb runs/report.ipynb -k python3 --cwd . --log-level ERROR
-      -p profile ${profile} -p results_dir results -p out figures/claims.md
+      papermill notebooks/report.ipynb runs/report.ipynb -k python3 --engine lain --cwd .
+      --log-level ERROR -p profile ${profile} -p results_dir results -p out figures/claims.md
       -p block figures/results.md -p losses figures/losses
     deps:
       - runs/resolved/sweeps

@@ -16,15 +16,14 @@ policies for calibration and as yardsticks).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Optional
+from typing import TYPE_CHECKING, Callable, Optional
 
-from lain import baselines as bl
 from lain.config import Params
-from lain.obs_rule import ObsRule, best_obs_rule
+
+if TYPE_CHECKING:
+    from lain.baselines import Offloader
 
 __all__ = ["Method", "METHODS", "register", "get", "make_method", "names", "figure_methods"]
-
-Offloader = bl.Offloader
 
 
 @dataclass(frozen=True)
@@ -88,14 +87,32 @@ def make_method(name: str, params: Params, seed: int = 0) -> tuple[str, Offloade
     return m.assigner, (None if m.offloader is None else m.offloader(params, seed))
 
 
+# The factories import the offloaders (and with them the env, numba and scipy) when a method is
+# made: what only reads the registry (the figures, the report) does not load them.
+def _bl():
+    from lain import baselines
+    return baselines
+
+
+def _fixed(name: str) -> Callable[[Params, int], Offloader]:
+    """lain.baselines' offloader `name`, the same for every seed."""
+    return lambda params, seed: getattr(_bl(), name)
+
+
 def _mu_so(params: Params, seed: int) -> Offloader:
     # The static rule's size threshold is the scenario's mean task size (model.md §9).
-    return bl.MuSoOffloader(params.scenario.task.size_mean_mbit * 1e6,
-                            params.baselines.mu_so.tbs_distance_m)
+    return _bl().MuSoOffloader(params.scenario.task.size_mean_mbit * 1e6,
+                               params.baselines.mu_so.tbs_distance_m)
 
 
-def _fixed(offloader: Offloader) -> Callable[[Params, int], Offloader]:
-    return lambda params, seed: offloader
+def _random_mix(params: Params, seed: int) -> Offloader:
+    bl = _bl()
+    return bl.RandomMix(bl.best_mix_p(params)[0], seed)
+
+
+def _obs_rule(params: Params, seed: int) -> Offloader:
+    from lain.obs_rule import ObsRule, best_obs_rule
+    return ObsRule(best_obs_rule(params)[0])
 
 
 # --- the built-in methods ---------------------------------------------------------------------
@@ -107,31 +124,29 @@ for _m in (
     Method("dhappo-derived", "learned", "D-HAPPO (derived features)", "lightcoral", "o", "--"),
     Method("happo-derived", "learned", "HAPPO (derived features)", "lightsteelblue", "s", "--"),
     Method("lb-rbo", "baseline", "LB-RBO", "tab:green", "^", "-", "lb-rbo",
-           _fixed(bl.lb_rbo_offloader), in_figures=True),
+           _fixed("lb_rbo_offloader"), in_figures=True),
     Method("mu-so", "baseline", "MU-SO", "tab:purple", "v", "-", "mu-so", _mu_so,
            in_figures=True),
-    Method("gm-sp", "baseline", "GM-SP", "tab:brown", "x", "-", "gm-sp", _fixed(bl.all_local),
+    Method("gm-sp", "baseline", "GM-SP", "tab:brown", "x", "-", "gm-sp", _fixed("all_local"),
            in_figures=True),
     Method("coord-greedy", "reference", "coordinated greedy (reference)", "black", None, "--",
-           "vcg", _fixed(bl.coord_greedy), in_figures=True),
+           "vcg", _fixed("coord_greedy"), in_figures=True),
     Method("bound", "reference", "upper bound (reference)", "gray", None, "--", "vcg",
            in_figures=True),
     # p_local chosen on the validation episodes of the setting (model.md §11).
     Method("random-mix", "sanity", "random mixture (state-blind yardstick)", "tab:gray", None,
-           ":", "vcg", lambda params, seed: bl.RandomMix(bl.best_mix_p(params)[0], seed),
-           in_figures=True),
+           ":", "vcg", _random_mix, in_figures=True),
     # weights chosen on the validation episodes of the setting (lain.obs_rule, model.md §11).
     Method("obs-rule", "sanity", "best fixed rule on the derived features (yardstick)",
-           "darkslategray", None, ":", "vcg",
-           lambda params, seed: ObsRule(best_obs_rule(params)[0]), in_figures=True),
+           "darkslategray", None, ":", "vcg", _obs_rule, in_figures=True),
     Method("vcg+lb-rbo", "baseline", "VCG + LB-RBO offloading", "tab:olive", "P", "-", "vcg",
-           _fixed(bl.lb_rbo_offloader)),
+           _fixed("lb_rbo_offloader")),
     Method("all-local", "sanity", "all local", "tab:cyan", "1", "-", "vcg",
-           _fixed(bl.all_local)),
+           _fixed("all_local")),
     Method("all-tbs", "sanity", "all nearest TBS", "tab:pink", "2", "-", "vcg",
-           _fixed(bl.all_nearest_tbs)),
-    Method("all-abs", "sanity", "all ABS", "tab:orange", "3", "-", "vcg", _fixed(bl.all_abs)),
+           _fixed("all_nearest_tbs")),
+    Method("all-abs", "sanity", "all ABS", "tab:orange", "3", "-", "vcg", _fixed("all_abs")),
     Method("random", "sanity", "random (masked)", "silver", "4", "-", "vcg",
-           lambda params, seed: bl.RandomMasked(seed)),
+           lambda params, seed: _bl().RandomMasked(seed)),
 ):
     register(_m)
