@@ -45,20 +45,38 @@ def pytest_collection_modifyitems(config, items):
     items[:] = builds[:1] + rest + later
 
 
+_WARMING = []                                            # the warm-up's processes (controller)
+
+
 def pytest_sessionstart(session):
-    """Compile lain's numba kernels into lain/__pycache__ once, before any worker starts (each
+    """Compile lain's numba kernels into lain/__pycache__ once, before any test runs (each
     process that finds no cache compiles them again: ~40 s of a core for the learners'), in two
     processes that share few kernels; the scratch copies below start with that cache
-    (scratch_copy)."""
+    (scratch_copy). Started here, waited for in pytest_runtestloop: the xdist workers collect
+    the tests meanwhile."""
     if hasattr(session.config, "workerinput"):           # an xdist worker: the controller did
         return
-    runs = [subprocess.Popen([sys.executable, str(ROOT / "tests" / "warm_kernels.py"), group],
-                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-            for group in ("learners", "heuristics")]
-    for run in runs:
+    _WARMING[:] = [subprocess.Popen([sys.executable, str(ROOT / "tests" / "warm_kernels.py"),
+                                     group], cwd=ROOT, stdout=subprocess.PIPE,
+                                    stderr=subprocess.STDOUT, text=True)
+                   for group in ("learners", "heuristics")]
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_runtestloop(session):
+    """Before the first test is run or handed to a worker: the kernels compiled."""
+    while _WARMING:
+        run = _WARMING.pop(0)
         out, _ = run.communicate(timeout=900)
         if run.returncode != 0:
+            for other in _WARMING:
+                other.kill()
             raise pytest.UsageError(f"compiling lain's kernels failed:\n{out[-3000:]}")
+
+
+def pytest_sessionfinish(session):
+    for run in _WARMING:                                 # a session stopped before its tests
+        run.kill()
 
 
 # --- the smoke pipeline in a scratch copy -----------------------------------------------------
