@@ -33,15 +33,20 @@ def _repo_cwd():
 # they form one group. Units start in the order below: the first test that needs the smoke
 # build (its worker builds it, with both cores), then the tests that do not need it (the other
 # worker meanwhile), then the rest of the build's tests, on both workers once it is there,
-# those marked `slow` (a minute or more of work: they retrain) first.
+# those marked `slow` (a minute or more of work: they rerun stages) first, the most stages first
+# (a long one started last would run alone).
+def _stages_rerun(item) -> int:
+    slow = item.get_closest_marker("slow")
+    return slow.kwargs["stages"] if slow else 0
+
+
 def pytest_collection_modifyitems(config, items):
     for item in items:
         if item.nodeid.split("::")[0].endswith(".ipynb"):
             item.add_marker(pytest.mark.xdist_group(item.nodeid.split("::")[0]))
     builds = [i for i in items if "smoke_build" in getattr(i, "fixturenames", ())]
     rest = [i for i in items if "smoke_build" not in getattr(i, "fixturenames", ())]
-    # of the build's tests, the long ones first: a long one started last would run alone
-    later = sorted(builds[1:], key=lambda i: i.get_closest_marker("slow") is None)
+    later = sorted(builds[1:], key=_stages_rerun, reverse=True)
     items[:] = builds[:1] + rest + later
 
 

@@ -123,7 +123,7 @@ CHAIN_OUTS = ("models/happo/fig5_2", "results/fig5/fig5_2.csv", "figures/fig5.pd
               "figures/fig5.png")
 
 
-@pytest.mark.slow
+@pytest.mark.slow(stages=3)
 def test_plain_dvc_repro_gives_the_dispatchers_outputs_byte_for_byte(smoke, smoke_build):
     """JOBS=1 against the dispatcher: the chain's outputs removed, with the cached copy of its
     results and DVC's run cache (from either dvc would restore them instead of running the

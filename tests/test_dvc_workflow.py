@@ -56,7 +56,7 @@ def test_pushed_models_pull_into_a_fresh_clone_and_nothing_retrains(smoke, tmp_p
     assert sha(clone / ckpt) == sha(smoke / ckpt)
 
 
-@pytest.mark.slow
+@pytest.mark.slow(stages=2)
 def test_a_partly_pushed_remote_pulls_what_it_has_and_repro_reruns_only_the_rest(
         smoke, smoke_build, tmp_path):
     """A `dvc push` cut off part way leaves some objects out of the remote: here the checkpoint
@@ -150,7 +150,7 @@ def test_interrupted_train_stage_resumes_from_its_checkpoint(tmp_path, stage_ref
     assert (work / "models/happo/default/0/curve.csv").read_text() == ref.curve_csv.read_text()
 
 
-@pytest.mark.slow
+@pytest.mark.slow(stages=8)
 def test_a_sweep_edit_stops_plain_dvc_repro_until_profile_yaml_is_updated(smoke):
     """A UAV count added to Fig. 5: the cheapest edit that adds stages (a policy of its own, of
     four UAVs; a task size or bandwidth would retrain the six-UAV policy over it, which

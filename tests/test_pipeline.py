@@ -43,7 +43,7 @@ def test_second_run_is_a_no_op(smoke):
     assert again.returncode == 0 and "Running stage" not in again.stdout, again.stdout
 
 
-@pytest.mark.slow
+@pytest.mark.slow(stages=3)
 def test_figures_and_results_are_byte_identical_when_rebuilt(smoke):
     # the build is the dispatcher's (workers of a Dask cluster); this rebuild is plain
     # `dvc repro` (JOBS=1): the heuristics' figures and one evaluate point, the same bytes
