@@ -73,9 +73,7 @@ def pytest_runtestloop(session):
     while _WARMING:
         run = _WARMING.pop(0)
         out, _ = run.communicate(timeout=900)
-        if run.returncode != 0:
-            for other in _WARMING:
-                other.kill()
+        if run.returncode != 0:                          # the others: pytest_sessionfinish
             raise pytest.UsageError(f"compiling lain's kernels failed:\n{out[-3000:]}")
 
 

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import nbformat
 import papermill
+import pytest
 import yaml
 from papermill.engines import NBClientEngine, papermill_engines
 
@@ -57,10 +58,6 @@ def test_the_kernel_is_stopped_after_the_last_cell_with_every_output_kept(tmp_pa
                                progress_bar=False)
     pid = int(printed(tmp_path / "out.ipynb").split()[1])
     assert data.read_text() == "xxxxx"
-    try:
+    with pytest.raises(ProcessLookupError):                 # no such process any more
         os.kill(pid, 0)
-        alive = True
-    except ProcessLookupError:
-        alive = False
-    assert not alive
     assert not hook.exists()
