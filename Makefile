@@ -11,6 +11,11 @@ JOBS ?= $(shell nproc 2>/dev/null || echo 1)
 # The Fig. 4 stages (several seeds each) are the longest: started first, they do not make the
 # last wave alone.
 REPRO := $(if $(filter 1,$(JOBS)),$(BIN)/dvc repro,$(BIN)/python -m lain.dispatch --jobs $(JOBS) --first 'train_fig4@*')
+# The installer the venv is built with, installed first: it picks the same packages as the pip
+# that `python -m venv` brings (23.2 here; `pip freeze` identical), but resolves the lock's 200-odd
+# pins in less than half the time (47 s against 110 s on B), most of it spent matching wheel
+# tags on one core.
+PIP_VERSION := 26.3.1
 # dvc stages call papermill and python from the venv.
 export PATH := $(abspath $(BIN)):$(PATH)
 
@@ -18,6 +23,7 @@ export PATH := $(abspath $(BIN)):$(PATH)
 
 $(STAMP): environment.lock pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check pip==$(PIP_VERSION)
 	$(BIN)/pip install --quiet --disable-pip-version-check --no-compile -r environment.lock
 	# Byte-compiled on every core (pip does it on one), the packages' own test suites left out
 	# (nothing imports them; a quarter of the files). Only a cache: a file that does not compile
