@@ -3,6 +3,9 @@ import os
 import shutil
 import subprocess
 import sys
+import tempfile
+import threading
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -14,6 +17,11 @@ ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
 settings.register_profile("ci", max_examples=25, deadline=None)
 settings.load_profile("ci")
+# The tests' processes use one thread each in torch and BLAS (OpenMP pools), as train() runs
+# (params.yaml training.torch_threads): the two xdist workers and the stages they start already
+# take both cores, and a pool's second thread beside them only spins. Set before the workers
+# start, so that they and every process they start inherit it.
+os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 
 @pytest.fixture(scope="session")
@@ -31,10 +39,11 @@ def _repo_cwd():
 # `make test` runs `pytest -n JOBS --dist loadgroup --no-loadscope-reorder`: a test is a unit of
 # its own unless it carries an xdist_group mark; a notebook's nbval cells share one kernel, so
 # they form one group. Units start in the order below: the first test that needs the smoke
-# build (its worker builds it, with both cores), then the tests that do not need it (the other
-# worker meanwhile), then the rest of the build's tests, on both workers once it is there,
-# those marked `slow` (a minute or more of work: they rerun stages) first, the most stages first
-# (a long one started last would run alone).
+# build (its worker builds it, with both cores, once lain's kernels are compiled), then the
+# tests that run none of the kernels (`no_kernels`: the other worker meanwhile, beside the
+# compiling), then the other tests that do not need the build, then the rest of the build's
+# tests, on both workers once it is there, those marked `slow` (a minute or more of work: they
+# rerun stages) first, the most stages first (a long one started last would run alone).
 def _stages_rerun(item) -> int:
     slow = item.get_closest_marker("slow")
     return slow.kwargs["stages"] if slow else 0
@@ -46,40 +55,90 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(pytest.mark.xdist_group(item.nodeid.split("::")[0]))
     builds = [i for i in items if "smoke_build" in getattr(i, "fixturenames", ())]
     rest = [i for i in items if "smoke_build" not in getattr(i, "fixturenames", ())]
+    free = [i for i in rest if i.get_closest_marker("no_kernels")]
+    others = [i for i in rest if not i.get_closest_marker("no_kernels")]
     later = sorted(builds[1:], key=_stages_rerun, reverse=True)
-    items[:] = builds[:1] + rest + later
+    items[:] = builds[:1] + free + others + later
 
 
+# --- lain's numba kernels, compiled once before the tests that run them -----------------------
+WARM_GROUPS = ("learners", "heuristics")
 _WARMING = []                                            # the warm-up's processes (controller)
 
 
+@pytest.hookimpl(tryfirst=True)                          # before xdist starts the workers
 def pytest_sessionstart(session):
-    """Compile lain's numba kernels into lain/__pycache__ once, before any test runs (each
-    process that finds no cache compiles them again: ~40 s of a core for the learners'), in two
-    processes that share few kernels; the scratch copies below start with that cache
-    (scratch_copy). Started here, waited for in pytest_runtestloop: the xdist workers collect
-    the tests meanwhile."""
+    """Compile lain's numba kernels into lain/__pycache__ once, before the tests that run them
+    (each process that finds no cache compiles them again: ~40 s of a core for the learners'),
+    in two processes that share few kernels; the scratch copies below start with that cache
+    (copy_project). Not waited for here: the xdist workers collect meanwhile and then run the
+    `no_kernels` tests; pytest_runtest_setup holds back every other test until it has ended.
+    Each process's exit status is written to LAIN_WARMUP/GROUP.exit (its output beside it) by a
+    thread of this, the controller, process, for the workers to read."""
     if hasattr(session.config, "workerinput"):           # an xdist worker: the controller did
         return
-    _WARMING[:] = [subprocess.Popen([sys.executable, str(ROOT / "tests" / "warm_kernels.py"),
-                                     group], cwd=ROOT, stdout=subprocess.PIPE,
-                                    stderr=subprocess.STDOUT, text=True)
-                   for group in ("learners", "heuristics")]
+    where = Path(tempfile.mkdtemp(prefix="lain-warmup-"))
+    os.environ["LAIN_WARMUP"] = str(where)               # inherited by the workers
+    for group in WARM_GROUPS:
+        with open(where / f"{group}.log", "w") as log:
+            run = subprocess.Popen([sys.executable, str(ROOT / "tests" / "warm_kernels.py"), group],
+                                   cwd=ROOT, stdout=log, stderr=subprocess.STDOUT)
+        _WARMING.append(run)
+        threading.Thread(target=_record_exit, args=(run, where / f"{group}.exit"),
+                         daemon=True).start()
+
+
+def _record_exit(run: subprocess.Popen, exit_file: Path) -> None:
+    code = run.wait()
+    part = exit_file.with_suffix(".part")
+    try:
+        part.write_text(str(code))
+        part.replace(exit_file)                          # whole or absent for a reader
+    except OSError:                                      # the session ended first (its folder gone)
+        pass
+
+
+_KERNELS = {}                                            # this process's wait: "compiled" or why not
+
+
+def wait_for_kernels() -> None:
+    """Return once the session's warm-up has compiled lain's kernels; fail the test that needs
+    them with the warm-up's output if it did not (the next ones in this process, briefly)."""
+    if "LAIN_WARMUP" not in os.environ or _KERNELS.get("state") == "compiled":
+        return
+    if "state" in _KERNELS:
+        pytest.fail(f"{_KERNELS['state']} (the output: the first test that failed so)",
+                    pytrace=False)
+    where = Path(os.environ["LAIN_WARMUP"])
+    deadline = time.monotonic() + 900
+    for group in WARM_GROUPS:
+        exit_file = where / f"{group}.exit"
+        while not exit_file.exists():
+            if time.monotonic() > deadline:
+                _KERNELS["state"] = f"compiling lain's kernels ({group}) did not end in 900 s"
+                pytest.fail(_KERNELS["state"], pytrace=False)
+            time.sleep(0.2)
+        if exit_file.read_text() != "0":
+            _KERNELS["state"] = f"compiling lain's kernels failed ({group}, exit " \
+                                f"{exit_file.read_text()})"
+            out = (where / f"{group}.log").read_text()
+            pytest.fail(f"{_KERNELS['state']}:\n{out[-3000:]}", pytrace=False)
+    _KERNELS["state"] = "compiled"
 
 
 @pytest.hookimpl(tryfirst=True)
-def pytest_runtestloop(session):
-    """Before the first test is run or handed to a worker: the kernels compiled."""
-    while _WARMING:
-        run = _WARMING.pop(0)
-        out, _ = run.communicate(timeout=900)
-        if run.returncode != 0:                          # the others: pytest_sessionfinish
-            raise pytest.UsageError(f"compiling lain's kernels failed:\n{out[-3000:]}")
+def pytest_runtest_setup(item):
+    """Before any of a test's fixtures (a module's or the session's too, set up with the first
+    test that uses them): the kernels compiled, unless the test is marked `no_kernels`."""
+    if item.get_closest_marker("no_kernels") is None:
+        wait_for_kernels()
 
 
 def pytest_sessionfinish(session):
-    for run in _WARMING:                                 # a session stopped before its tests
+    for run in _WARMING:                                 # a session stopped before its end
         run.kill()
+    if _WARMING:
+        shutil.rmtree(os.environ.pop("LAIN_WARMUP"), ignore_errors=True)
 
 
 # --- the smoke pipeline in a scratch copy -----------------------------------------------------

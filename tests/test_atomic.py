@@ -31,6 +31,8 @@ from lain.resolve import write_resolved
 from conftest import fill
 from test_marl import base_params, fake_factory, tiny, weights  # noqa: F401 (fixture)
 
+pytestmark = pytest.mark.no_kernels        # runs none of lain's numba kernels (training: FakeEnv)
+
 ROOM = 8192          # bytes a full disk still takes: two tmpfs pages; every write below is larger
 _write = os.write
 

@@ -14,6 +14,8 @@ from scipy.optimize import minimize_scalar
 from lain.auction import GREEDY_COUNTEREXAMPLE, paper_greedy, vcg, vcg_assignment
 from lain.energy import energy_optimal_speed, flight_energy_per_metre
 
+pytestmark = pytest.mark.no_kernels        # runs none of lain's numba kernels (tests/conftest.py)
+
 TOL = 1e-9
 FAST = settings(max_examples=60, deadline=None)
 

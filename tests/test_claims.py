@@ -11,6 +11,8 @@ from lain.claims import (Interval, best_part, curve_claims, faster_part, final_l
 from lain.experiments import CURVE_Y
 from lain.plots import mean_ci, paired_band, paired_difference, unit_values
 
+pytestmark = pytest.mark.no_kernels        # runs none of lain's numba kernels (tests/conftest.py)
+
 SEEDS = (0, 1, 2)
 EPISODES = 4
 T2 = stats.t.ppf(0.975, 2)            # three seeds: the t quantile of every 95% interval here

@@ -5,6 +5,8 @@ import yaml
 
 from lain.config import ConfigError, load_params, parse_params, with_overrides
 
+pytestmark = pytest.mark.no_kernels        # runs none of lain's numba kernels (tests/conftest.py)
+
 
 @pytest.fixture
 def raw():

@@ -11,6 +11,8 @@ import pytest
 
 from lain.nbrefs import CHECK_TAG, cell_differences, is_checked
 
+pytestmark = pytest.mark.no_kernels        # runs none of lain's numba kernels (tests/conftest.py)
+
 ROOT = Path(__file__).resolve().parents[1]
 NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
 REFS = ROOT / "tests" / "notebooks"

@@ -13,6 +13,8 @@ from papermill.engines import NBClientEngine, papermill_engines
 
 from conftest import printed
 
+pytestmark = pytest.mark.no_kernels        # runs none of lain's numba kernels (tests/conftest.py)
+
 ROOT = Path(__file__).resolve().parents[1]
 
 

@@ -7,6 +7,8 @@ import yaml
 from lain.config import ConfigError, load_params, with_overrides
 from lain.resolve import main, resolved_files, write_resolved
 
+pytestmark = pytest.mark.no_kernels        # runs none of lain's numba kernels (tests/conftest.py)
+
 
 @pytest.fixture(scope="module")
 def params():
