@@ -98,7 +98,7 @@ def _record_exit(run: subprocess.Popen, exit_file: Path) -> None:
         pass
 
 
-_KERNELS = {}                                            # this process's wait: "compiled" or why not
+_KERNELS = {}                                            # this process: "compiled", or why not
 
 
 def wait_for_kernels() -> None:
