@@ -300,8 +300,8 @@ stages:
       - lain/experiments.py
       - lain/plots.py
       - results
-      - models/happo/default
-      - models/dhappo/default
+      - models/happo
+      - models/dhappo
       - models/fig4
     outs:
       - runs/report.ipynb

@@ -120,11 +120,18 @@ training:                     # HAPPO / D-HAPPO (model.md §10); HARL's HAPPO de
                               # per destination (upload at the share, slack, admissible, energy): a fixed
                               # rule on it (obs-rule) already scores what a learner scores; kept as the
                               # train_derived rows of the learners tables
+  credit: agent               # model.md §10: whose reward a decision is credited with. agent = each
+                              # UAV's own, the paper's R_n (Eq. 38 of the task it decided), the critic
+                              # one value head per UAV; team = the mean over the UAVs, one value (the
+                              # earlier default). Chosen on the validation episodes (docs/learners.md,
+                              # "Credit, sample use and budget"): the same plateau, reached sooner
+                              # (+3.5 points at 4,500 env-steps at 8 UAVs), the critic explaining
+                              # 0.85-0.90 of the returns' variance against 0.68-0.76
   substep_gamma: 0.0          # model.md §10: discount between the decisions of one slot; gamma applies
                               # from a slot's last decision to the next slot's first. 0: a decision's
                               # return within its slot is its sub-step's reward (the task just decided,
-                              # Eq. 38), chosen on the validation episodes over 1 (docs/learners.md, "Training
-                              # settings")
+                              # Eq. 38), chosen on the validation episodes over 0.9, 0.99 and 1, with
+                              # either credit (docs/learners.md, "Credit, sample use and budget")
   n_envs: 3                   # episodes collected in parallel (BatchedEnv, no subprocesses); one update
                               # = one whole episode of each: n_envs * scenario.slots env-steps (HARL's
                               # n_rollout_threads x episode_length, here 3 x 100): ~27k decisions.
@@ -133,7 +140,8 @@ training:                     # HAPPO / D-HAPPO (model.md §10); HARL's HAPPO de
                               # episodes per update of each setting the six-UAV policy plays, at ~3/4
                               # of 4's cost
   total_env_steps: 10500      # env-steps of a run trained on one setting (one = one slot of one episode):
-                              # 35 updates; the Fig. 5 policies and every Fig. 4 run. Chosen with `python
+                              # 35 updates; the Fig. 5 policies (times experiments.budget_scale_by_uavs
+                              # at 8 and 10 UAVs) and every Fig. 4 run. Chosen with `python
                               # -m lain.bench learn` on the validation episodes so that every run is at
                               # its plateau (HAPPO's from ~7k, D-HAPPO's from ~6-8k; docs/learners.md). A policy trained over
                               # several settings: experiments.shared_env_steps
@@ -151,10 +159,12 @@ training:                     # HAPPO / D-HAPPO (model.md §10); HARL's HAPPO de
   gae_lambda: 0.95            # HARL default
   entropy_coef: 0.01          # HARL default; times the entropy of an agent's joint action (sum over its
                               # active task slots), as its log-prob is the sum over those slots
-  actor_lr: 1.0e-3            # chosen on the validation episodes (docs/learners.md, "Training settings"): from the
-                              # paper observation HAPPO reached its plateau in about half the env-steps of
-                              # 5e-4 (Fig. 4b's best; Table II's 1e-4 is the grid's low end), D-HAPPO as
-                              # fast as with 5e-4; 2e-3 slowed D-HAPPO
+  actor_lr: 1.0e-3            # chosen on the validation episodes, the same for both learners
+                              # (docs/learners.md, "Training settings" and "Credit, sample use and
+                              # budget"): from the paper observation HAPPO reached its plateau in about
+                              # half the env-steps of 5e-4 (Fig. 4b's best; Table II's 1e-4 is the
+                              # grid's low end). 2e-3 speeds HAPPO a little more with each UAV's own
+                              # credit but makes D-HAPPO's validation curves dip by up to 5 points
   critic_lr: 5.0e-4           # HARL default
   hidden: 128                 # model.md §10
   activation: tanh            # model.md §10
@@ -207,6 +217,11 @@ experiments:                  # what the pipeline trains (lain/experiments.py)
                               # validation episodes D-HAPPO was at its plateau from ~20k (docs/learners.md)
   derived_env_steps: 3000     # env-steps of a run on the derived features (train_derived): at the plateau
                               # after 1-3 updates (docs/learners.md)
+  budget_scale_by_uavs: {8: 2.0, 10: 2.0}   # a policy trained alone on this many UAVs gets this many
+                              # times training.total_env_steps (21,000 here): at 8 and 10 UAVs each actor
+                              # sees fewer decisions per update and the validation curves still rise at
+                              # 10,500 (docs/learners.md, "Credit, sample use and budget"); ~+10% of the
+                              # default pipeline's train time (docs/budgets.md)
   fig4_variants: [act_relu, act_sigmoid, act_selu, act_leaky_relu, lr_1e-4, lr_5e-4, lr_5e-3,
                   hid_64, hid_256, hid_512, hid_1024, lat_8, lat_16, lat_64, lat_128]
   fig4:                       # Fig. 4: D-HAPPO on the default setting, one change each (model.md §11)
@@ -254,6 +269,7 @@ profiles:                     # dotted overrides; `make repro PROFILE=smoke` sel
     training.total_env_steps: 4000000
     training.checkpoint_every_updates: 20
     experiments.shared_env_steps: 4000000
+    experiments.budget_scale_by_uavs: {}   # the paper's one budget for every run
     experiments.seeds: [0, 1, 2, 3, 4]
     evaluation.episodes: 32
     experiments.policy_per: setting

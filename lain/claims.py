@@ -592,6 +592,17 @@ def flattening(curves: dict[str, list[pd.DataFrame]],
     return pd.DataFrame(rows)
 
 
+def budget_check(groups: dict[tuple[str, str], list[pd.DataFrame]]) -> pd.DataFrame:
+    """`flattening` for every trained policy: {(method, policy): curves over seeds}, one row
+    each (a `policy` column after `method`), those without curves left out."""
+    rows = [flattening({m: runs}, (m,)).assign(policy=pol)
+            for (m, pol), runs in groups.items() if runs]
+    if not rows:
+        return pd.DataFrame()
+    out = pd.concat(rows, ignore_index=True)
+    return out[["method", "policy", *[c for c in out if c not in ("method", "policy")]]]
+
+
 # --- the learners at every point -----------------------------------------------------------------
 # The yardsticks a learner is held to at each point: the better of these that the results hold.
 YARDSTICKS = ("lb-rbo", "random-mix", "obs-rule")

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import copy
 from pathlib import Path
-from typing import Any, Literal, Mapping
+from typing import Annotated, Any, Literal, Mapping
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
@@ -240,6 +240,9 @@ class Training(Strict):
     # nodes admit them), seeing per destination what the slot's earlier admissions left there.
     decision: Literal["slot", "task"] = "slot"
     substep_gamma: float = Field(default=1.0, ge=0, le=1)   # discount between one slot's decisions
+    # Whose reward a decision is credited with (model.md §10): team = the mean over the agents,
+    # one value; agent = each UAV's own (the paper's R_n), the critic one value per agent.
+    credit: Literal["team", "agent"] = "team"
     # What a per-task decision sees (model.md §10): paper = the raw quantities of Eq. 36 (rates,
     # distances, queues, CPU speeds, the task); derived = what the env's completion and
     # admission formulas say each destination would give (upload at the share, slack, ...).
@@ -284,6 +287,9 @@ class Experiments(Strict):
     shared_env_steps: int = Field(default=3000, ge=1)
     # env-steps of a run on the derived per-task features (the train_derived stage)
     derived_env_steps: int = Field(default=3000, ge=1)
+    # a policy trained alone on a setting of this many UAVs gets this many times
+    # training.total_env_steps (lain.experiments.policy_params); any other count: 1
+    budget_scale_by_uavs: dict[int, Annotated[float, Field(gt=0)]] = Field(default_factory=dict)
     # setting: one policy per setting of Figs. 5-7; uav_count: one policy per number of UAVs
     # (the only setting key that changes the observation and action sizes), trained over every
     # setting with that count (lain.experiments.policy_settings)

@@ -42,7 +42,10 @@ import sys
 import time
 import uuid
 from dataclasses import dataclass, field
+from datetime import datetime, timezone
 from pathlib import Path
+
+from lain import runstatus
 
 # DVC's messages when another `dvc` process holds the repository lock (dvc/lock.py), or holds a
 # read/write lock on a path this stage reads or writes (dvc/rwlock.py); both exit with 255.
@@ -212,9 +215,10 @@ def slurm_cluster(jobs: int, args: argparse.Namespace):
 
 # --- dispatch -------------------------------------------------------------------------------
 
-def dispatch(client, root: str, p: Plan, first: list[str] = ()
+def dispatch(client, root: str, p: Plan, first: list[str] = (), on_done=None
              ) -> tuple[list[dict], dict[str, StageFailed], list[str]]:
     """Submit every stage of the plan; return (finished, failed, skipped-after-a-failure).
+    `on_done(result)` is called as each stage finishes (the run record).
     Among stages ready at once Dask starts the earlier submitted; stages matching a `first`
     pattern (fnmatch) get a higher priority: the long ones, so they do not make the last wave."""
     from distributed import as_completed
@@ -234,6 +238,8 @@ def dispatch(client, root: str, p: Plan, first: list[str] = ()
         if future.status == "finished":
             r = future.result()
             done.append(r)
+            if on_done is not None:
+                on_done(r)
             note = " (up to date)" if r["skipped"] else ""
             retry = f" ({r['attempts']} attempts)" if r["attempts"] > 1 else ""
             print(f"[{len(done) + len(failed) + len(skipped)}/{n}] {stage}  "
@@ -281,7 +287,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from dvc.repo import Repo
     root = str(Path(Repo.find_root(os.getcwd())).resolve())
-    started = time.perf_counter()
+    started, began = time.perf_counter(), datetime.now(timezone.utc)
     if args.prune_lock and not args.dry_run:
         gone = prune_lock(root)
         print(f"dvc.lock: {len(gone)} records of stages dvc.yaml no longer defines removed",
@@ -311,7 +317,13 @@ def main(argv: list[str] | None = None) -> int:
         cluster = slurm_cluster(args.jobs, args) if args.slurm else local_cluster(args.jobs)
         client = Client(cluster)
     try:
-        done, failed, skipped = dispatch(client, root, p, args.first)
+        # Each finished stage goes into figures/run.json (lain.runstatus): which commit, profile
+        # and machine the committed results are, and what they cost.
+        def record(r: dict) -> None:
+            if not r["skipped"]:
+                runstatus.record_stage(root, began, time.perf_counter() - started, r["stage"],
+                                       r["seconds"], args.jobs)
+        done, failed, skipped = dispatch(client, root, p, args.first, on_done=record)
     finally:
         client.close()
         if cluster is not None:

@@ -134,11 +134,16 @@ def variant_params(params: Params, variant: str) -> Params:
 
 def policy_params(params: Params, policy: str) -> Params:
     """Params of one policy's train runs: its setting's, for training.total_env_steps when it
-    is trained on that setting alone, or experiments.shared_env_steps when it is trained over
-    several (one policy per UAV count: the six-UAV policy, over ten settings in turn)."""
+    is trained on that setting alone (times experiments.budget_scale_by_uavs of its number of
+    UAVs, if listed there), or experiments.shared_env_steps when it is trained over several (one
+    policy per UAV count: the six-UAV policy, over ten settings in turn)."""
     p = setting_params(params, policy)
     if len(policy_settings(params, policy)) > 1:
-        p = with_overrides(p, {"training.total_env_steps": params.experiments.shared_env_steps})
+        return with_overrides(p, {"training.total_env_steps": params.experiments.shared_env_steps})
+    scale = params.experiments.budget_scale_by_uavs.get(p.scenario.n_uavs, 1.0)
+    if scale != 1.0:
+        steps = max(1, round(p.training.total_env_steps * scale))
+        p = with_overrides(p, {"training.total_env_steps": steps})
     return p
 
 
@@ -218,6 +223,16 @@ def curve_groups(params: Params, models_dir: str | Path = MODELS):
         for panel in where:
             panels[panel][run] = _panel_value(variant_params(params, run), panel)
     return curves, panels
+
+
+def policy_curves(params: Params, models_dir: str | Path = MODELS
+                  ) -> dict[tuple[str, str], list]:
+    """Every trained policy's validation curves over seeds: {(method, policy): [...]} for HAPPO
+    and D-HAPPO and each policy of the profile (`default` first, then e.g. the Fig. 5
+    policies), from models/<method>/<policy>: what the budget check reads."""
+    from lain.marl.train import METHODS
+    models, seeds = Path(models_dir), params.experiments.seeds
+    return {(m, pol): _curves(models / m / pol, seeds) for m in METHODS for pol in policies(params)}
 
 
 def _panel_value(run_params: Params, panel: str) -> str:

@@ -6,8 +6,9 @@ import pytest
 from scipy import stats
 
 from lain import claims as cl
-from lain.claims import (Interval, best_part, curve_claims, faster_part, final_level, flattening,
-                         judge, learners_table, paired_units, steps_to, sweep_claims)
+from lain.claims import (Interval, best_part, budget_check, curve_claims, faster_part,
+                         final_level, flattening, judge, learners_table, paired_units, steps_to,
+                         sweep_claims)
 from lain.experiments import CURVE_Y
 from lain.plots import mean_ci, paired_band, paired_difference, unit_values
 
@@ -456,6 +457,19 @@ def test_one_seed_cannot_be_checked_and_missing_methods_are_skipped():
     table = flattening({"dhappo": [curve([1, 2, 3, 4])]})
     assert list(table.method) == ["dhappo"]
     assert table.iloc[0].flattened == "n/a (one seed)"
+
+
+def test_budget_check_has_a_row_per_trained_policy():
+    rising = [curve([0, 1, 2, 3, 4, 5, 6, 7, 8, 20]), curve([0, 1, 2, 3, 4, 5, 6, 7, 8, 21])]
+    level = [curve([0, 5, 9, 10, 10, 12, 11, 10, 12, 13]),
+             curve([0, 4, 8, 9, 11, 10, 12, 12, 10, 15])]
+    table = budget_check({("happo", "default"): level, ("happo", "fig5_8"): rising,
+                          ("dhappo", "fig5_8"): []})
+    assert list(table.columns[:2]) == ["method", "policy"]
+    assert list(zip(table.method, table.policy)) == [("happo", "default"), ("happo", "fig5_8")]
+    assert list(table.flattened) == ["yes", "no"]
+    assert table.move.tolist() == pytest.approx([3.0, 12.5])
+    assert budget_check({("happo", "default"): []}).empty
 
 
 # --- Table II -----------------------------------------------------------------------------------

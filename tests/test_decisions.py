@@ -199,6 +199,36 @@ def test_task_decisions_first_ratio_is_one_and_resume_is_exact(params, method, t
             assert torch.equal(x[k], y[k]), k
 
 
+def test_task_decisions_credit_each_agent_with_its_own_task(params):
+    """credit 'agent': a sub-step's reward per agent is the Eq. 38 reward of the task that agent
+    decided (0 where it decided none); their mean over the agents is the team's reward of the
+    same run (same seed: the same actions; the critic does not act)."""
+    from lain.marl.train import Runner
+    p = with_overrides(params, {**TINY, "scenario.n_uavs": 3})
+    rollouts = {c: Runner("happo", with_overrides(p, {"training.credit": c}), seed=0).collect()[0]
+                for c in ("team", "agent")}
+    team, own = rollouts["team"], rollouts["agent"]
+    T, E, U = own.active.shape[:3]
+    assert own.rewards.shape == (T, E, U) and own.values.shape == (T + 1, E, U)
+    assert torch.equal(own.actions, team.actions)
+    torch.testing.assert_close(own.rewards.mean(-1), team.rewards)
+    idle = ~own.active[..., 0]
+    assert idle.any() and (own.rewards[idle] == 0).all()
+    assert (own.rewards[~idle] != 0).any()
+
+
+def test_the_latent_measure_reads_a_trained_dhappo_run(params, tmp_path):
+    """lain.marl.latent on a tiny run: every agent's decisions pooled, the latent's share of
+    the randomness between 0 and the whole entropy, the run's last validation beside it."""
+    from lain.marl.latent import measure_checkpoint
+    p = with_overrides(params, TINY)
+    out = measure_checkpoint(p, tmp_path, draws=4)
+    assert out["decisions"] > 0 and out["draws"] == 4
+    assert out["env_steps"] == p.training.total_env_steps
+    assert 0.0 <= out["mutual_information"] <= out["entropy"]
+    assert 0.0 <= out["tv_deterministic"] <= 1.0 and 0.0 <= out["argmax_flips"] <= 1.0
+
+
 def test_a_task_policy_checkpoint_plays_as_an_offloader(params, tmp_path):
     """Its evaluation on the validation episodes is the curve's last validation."""
     from lain.evaluate import evaluate

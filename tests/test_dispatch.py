@@ -4,6 +4,7 @@ smoke pipeline as the session's build made it (a 2-worker LocalCluster, tests/co
 every stage run once, and plain `dvc repro` (JOBS=1) rebuilding a train -> evaluate -> figure
 chain of it to the same out hashes and byte-identical figures and results."""
 import hashlib
+import json
 import shutil
 from pathlib import Path
 
@@ -112,6 +113,10 @@ def test_dispatch_runs_every_stage_once(smoke_build):
     assert not any("(up to date)" in line for line in smoke_build.log.splitlines())
     assert smoke_build.log.startswith(f"{len(lock)} of {len(lock)} stages to run")
     assert "dvc status: up to date" in smoke_build.log
+    record = json.loads((smoke_build.path / "figures" / "run.json").read_text())
+    assert sorted(record["stages"]) == sorted(lock)                  # the run record has each
+    assert [s["stages"] for s in record["sittings"]] == [len(lock)]  # stage, in one sitting
+    assert record["profile"] == "smoke" and record["sittings"][0]["jobs"] == 2
 
 
 # The smallest chain with each kind of stage the dispatcher runs on a worker: the two-UAV HAPPO

@@ -127,10 +127,11 @@ def runner_and_rollout(params, method, **env_kw):
 
 
 # --- the first epoch's ratio -----------------------------------------------------------------
-@pytest.mark.parametrize("method", METHODS)
-def test_first_minibatch_ratio_is_exactly_one(base_params, method):
+@pytest.mark.parametrize("method, credit", [("happo", "team"), ("dhappo", "team"),
+                                            ("happo", "agent"), ("dhappo", "agent")])
+def test_first_minibatch_ratio_is_exactly_one(base_params, method, credit):
     """Before any step, the update re-evaluates each policy on the stored noise: ratio == 1."""
-    params = tiny(base_params, **{"training.n_envs": 16})
+    params = tiny(base_params, **{"training.n_envs": 16, "training.credit": credit})
     r, ro = runner_and_rollout(params, method, n_envs=16)
     info = r.algo.update(ro, r.rng, r.gen)
     assert info["first_ratio_dev"] == 0.0
@@ -193,7 +194,7 @@ def test_factor_is_product_of_previously_updated_agents_ratios(base_params, meth
     r.algo.update(ro, r.rng, r.gen)
     order = [agent for agent, _ in r.algo.trace]
     assert sorted(order) == list(range(len(r.algo.actors)))
-    n = ro.rewards.numel()
+    n = ro.dones.numel()                    # samples: (step, env) pairs
     expected = torch.ones(n)
     for agent, factor in r.algo.trace:
         torch.testing.assert_close(factor, expected, rtol=1e-5, atol=1e-6)
@@ -380,14 +381,88 @@ def test_gae_three_steps_by_hand():
     torch.testing.assert_close(adv, torch.tensor([[1.4 + 0.72 * 1.0], [1.0], [3.3]]))
 
 
+def test_gae_per_agent_is_each_agents_own_recursion():
+    """Rewards and values with an agent axis: each agent's advantages are the 1-D recursion
+    on its own column (agent 0 is the hand-computed case above)."""
+    r = torch.tensor([[[1.0, 0.0]], [[2.0, 4.0]], [[3.0, -1.0]]])          # (T 3, E 1, U 2)
+    v = torch.tensor([[[0.5, 0.0]], [[1.0, 1.0]], [[1.5, 0.0]], [[2.0, 2.0]]])
+    done = torch.tensor([[False], [True], [False]])
+    adv, ret = gae(r, v, done, gamma=0.9, lam=0.8)
+    assert adv.shape == ret.shape == (3, 1, 2)
+    torch.testing.assert_close(adv[:, :, 0], torch.tensor([[1.4 + 0.72], [1.0], [3.3]]))
+    # agent 1: deltas 0 + .9*1 - 0 = .9; 4 - 1 = 3 (terminal); -1 + .9*2 - 0 = .8
+    torch.testing.assert_close(adv[:, :, 1], torch.tensor([[0.9 + 0.72 * 3.0], [3.0], [0.8]]))
+    torch.testing.assert_close(ret, adv + v[:-1])
+
+
+def hand_rollout(per_agent: bool) -> "Rollout":
+    """One env, two agents, one slot of two per-task decisions (sub-steps), every value 0.
+    Agent 0's tasks earn 1 then 2, agent 1's 0 then 3."""
+    from lain.marl.buffer import Rollout
+    ro = Rollout.empty(2, 1, 2, 3, 4, 1, 2, 0, per_agent=per_agent)
+    own = torch.tensor([[[1.0, 0.0]], [[2.0, 3.0]]])                       # (T, E, U)
+    ro.rewards[:] = own if per_agent else own.mean(-1)
+    ro.dones[1] = True
+    ro.slot_end[:] = torch.tensor([False, True])
+    return ro
+
+
+@pytest.mark.parametrize("credit", ["team", "agent"])
+def test_advantages_credit_each_agent_with_its_own_reward(base_params, credit):
+    """training.credit: 'agent' gives each agent the GAE of its own rewards, 'team' one GAE of
+    their mean; substep_gamma 0.5 and lambda 1 carry half of the slot's second reward back."""
+    params = tiny(base_params, **{"training.credit": credit, "training.substep_gamma": 0.5,
+                                  "training.gae_lambda": 1.0})
+    r = Runner("happo", params, seed=0, make_env=fake_factory(n_agents=2))
+    adv, returns, _ = r.algo.advantages(hand_rollout(credit == "agent"))
+    if credit == "agent":   # agent 0: 1 + .5 * 2, 2; agent 1: 0 + .5 * 3, 3
+        want = torch.tensor([[[2.0, 1.5]], [[2.0, 3.0]]])
+    else:                   # the mean: .5 + .5 * 2.5, 2.5
+        want = torch.tensor([[1.75], [2.5]])
+    torch.testing.assert_close(adv, want)
+    torch.testing.assert_close(returns, want)            # every value was 0
+
+
+def test_agent_credit_gives_the_critic_a_value_per_agent(base_params):
+    """With credit 'agent' the rollout stores each agent's own reward (the team's is their
+    mean, same seed, same actions) and a value per agent, and the critic learns each agent's
+    own return: on FakeEnv agent u earns only when it hits its own best destination."""
+    team = Runner("happo", tiny(base_params, **{"training.credit": "team"}), seed=0,
+                  make_env=fake_factory())
+    agent = Runner("happo", tiny(base_params, **{"training.credit": "agent"}), seed=0,
+                   make_env=fake_factory())
+    ro_t, _ = team.collect()
+    ro_a, _ = agent.collect()
+    T, E, U = ro_a.active.shape[:3]
+    assert ro_a.per_agent and not ro_t.per_agent
+    assert ro_a.rewards.shape == (T, E, U) and ro_a.values.shape == (T + 1, E, U)
+    assert torch.equal(ro_a.actions, ro_t.actions)
+    torch.testing.assert_close(ro_a.rewards.mean(-1), ro_t.rewards)
+    assert agent.algo.critic(ro_a.state[0]).shape == (E, U)
+    info = agent.algo.update(ro_a, agent.rng, agent.gen)
+    assert info["first_ratio_dev"] == 0.0 and np.isfinite(info["value_loss"])
+    assert -1.0 <= info["value_ev"] <= 1.0 or np.isnan(info["value_ev"])
+
+
+def test_explained_variance_by_hand():
+    from lain.marl.happo import explained_variance
+    ret = torch.tensor([1.0, 2.0, 3.0, 4.0])                     # variance 1.25
+    assert explained_variance(ret, ret) == 1.0
+    assert explained_variance(torch.full((4,), 2.5), ret) == pytest.approx(0.0, abs=1e-7)
+    # residuals [0, 0, 0, 1]: variance 3/16 -> 1 - 0.1875 / 1.25 = 0.85
+    assert explained_variance(torch.tensor([1.0, 2.0, 3.0, 3.0]), ret) == pytest.approx(0.85)
+    assert np.isnan(explained_variance(ret, torch.ones(4)))
+
+
 # --- determinism, checkpoints, resume --------------------------------------------------------
 def weights(path):
     return torch.load(path, weights_only=True)["algo"]["actors"]
 
 
-@pytest.mark.parametrize("method", METHODS)
-def test_same_seed_same_curve_and_resume_is_exact(base_params, method, tmp_path):
-    params = tiny(base_params)
+@pytest.mark.parametrize("method, credit", [("happo", "team"), ("dhappo", "team"),
+                                            ("dhappo", "agent")])
+def test_same_seed_same_curve_and_resume_is_exact(base_params, method, credit, tmp_path):
+    params = tiny(base_params, **{"training.credit": credit})
     full = train(method, params, 3, tmp_path / "full", progress=False, make_env=fake_factory())
     again = train(method, params, 3, tmp_path / "again", progress=False, make_env=fake_factory())
     pd.testing.assert_frame_equal(full.curve(), again.curve())

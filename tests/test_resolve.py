@@ -53,6 +53,10 @@ def test_every_setting_variant_and_point_has_its_file(params):
     two = json.loads(files["policies/fig5_2.json"])
     assert two["settings"] == ["fig5_2"] and two["training_scenarios"] == [two["scenario"]]
     assert two["training"]["total_env_steps"] == params.training.total_env_steps  # one setting
+    # a policy alone on a count listed in experiments.budget_scale_by_uavs: its multiple
+    for n, scale in params.experiments.budget_scale_by_uavs.items():
+        mine = json.loads(files[f"policies/fig5_{n}.json"])
+        assert mine["training"]["total_env_steps"] == round(params.training.total_env_steps * scale)
     assert "profiles" not in json.loads(files["params.json"])
 
 
@@ -127,3 +131,16 @@ def test_a_stale_profile_yaml_is_rewritten_and_stops_before_writing(tmp_path, ca
     assert "Fig. 4 variants removed: lat_16" in err and "settings removed: fig7_14000000" in err
     with pytest.raises(SystemExit, match="2"):
         main(["smoke", "out", "--profile-file"])
+
+
+def test_budget_scale_applies_to_a_policy_trained_alone_on_its_uav_count(params):
+    from lain.experiments import policy_params
+    p = with_overrides(params, {"experiments.budget_scale_by_uavs": {8: 1.5, 6: 3.0}})
+    base = params.training.total_env_steps
+    assert policy_params(p, "fig5_8").training.total_env_steps == round(1.5 * base)
+    assert policy_params(p, "fig5_4").training.total_env_steps == base        # not listed
+    # the six-UAV policy is trained over several settings: shared_env_steps, never scaled
+    assert policy_params(p, "default").training.total_env_steps == \
+        params.experiments.shared_env_steps
+    with pytest.raises(ConfigError, match="budget_scale_by_uavs"):
+        with_overrides(params, {"experiments.budget_scale_by_uavs": {8: 0}})

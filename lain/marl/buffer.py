@@ -24,22 +24,29 @@ class Rollout:
     active: Tensor     # (T, E, U, k_pull) bool
     actions: Tensor    # (T, E, U, k_pull) int64
     noise: Tensor      # (T, E, U, noise_dim) float32 (noise_dim = 0 for the MLP actor)
-    values: Tensor     # (T + 1, E) normalised V predictions; row T is the bootstrap V(s_T)
-    rewards: Tensor    # (T, E) team reward = mean over agents (model.md §7)
+    values: Tensor     # (T + 1, E[, U]) normalised V predictions; row T is the bootstrap V(s_T)
+    rewards: Tensor    # (T, E[, U]): the team's reward, the mean over agents (model.md §7), or
+                       # with a trailing agent axis each agent's own (training.credit 'agent')
     dones: Tensor      # (T, E) bool: step t ended the episode (a true terminal)
     slot_end: Tensor   # (T,) bool: step t is the last decision of its slot (always, but for
                        # per-task decisions, where a slot is several steps)
 
     @classmethod
     def empty(cls, T: int, E: int, U: int, obs_dim: int, state_dim: int, k_pull: int,
-              n_dest: int, noise_dim: int) -> "Rollout":
+              n_dest: int, noise_dim: int, per_agent: bool = False) -> "Rollout":
         z = torch.zeros
+        who = (U,) if per_agent else ()                  # a reward and a value per agent
         return cls(z(T, E, U, obs_dim), z(T, E, state_dim),
                    z(T, E, U, n_dest, k_pull, dtype=torch.bool),
                    z(T, E, U, k_pull, dtype=torch.bool),
                    z(T, E, U, k_pull, dtype=torch.int64), z(T, E, U, noise_dim),
-                   z(T + 1, E), z(T, E), z(T, E, dtype=torch.bool),
+                   z(T + 1, E, *who), z(T, E, *who), z(T, E, dtype=torch.bool),
                    torch.ones(T, dtype=torch.bool))
+
+    @property
+    def per_agent(self) -> bool:
+        """Rewards and values per agent (training.credit 'agent')."""
+        return self.rewards.dim() == 3
 
     def put_obs(self, t: int, step) -> None:
         """Store what the agents see at step t (an env Step)."""
@@ -54,8 +61,10 @@ class Rollout:
         self.noise[t] = noise
 
     def put_outcome(self, t: int, step) -> None:
-        """Store what step t led to: its reward (averaged over agents) and whether it ended."""
-        self.rewards[t] = torch.from_numpy(np.asarray(step.reward, dtype=np.float32)).mean(-1)
+        """Store what step t led to: its reward (each agent's, or their mean) and whether it
+        ended."""
+        reward = torch.from_numpy(np.asarray(step.reward, dtype=np.float32))
+        self.rewards[t] = reward if self.per_agent else reward.mean(-1)
         self.dones[t] = torch.from_numpy(np.asarray(step.done, dtype=bool))
 
     def to(self, device) -> "Rollout":
@@ -66,13 +75,20 @@ def gae(rewards: Tensor, values: Tensor, dones: Tensor, gamma: float | Tensor, l
         ) -> tuple[Tensor, Tensor]:
     """Generalised advantage estimation, time-major.
 
-    rewards, dones: (T, E); values: (T + 1, E) denormalised, values[T] = V(s_T) for a rollout cut
-    before the episode ends. gamma: one discount, or one per step (T,): from step t to t + 1.
-    A done at step t is a true terminal (the state carries the time): nothing is bootstrapped
-    across it, and the next row belongs to a new episode.
-    Returns (advantages, returns), each (T, E). The backward recursion runs compiled (a per-task
-    rollout has ~3,000 steps; a Python loop of tensor ops cost ~0.1 s of an update).
+    rewards: (T, E) or (T, E, U), one reward per agent; dones: (T, E); values: rewards' shape
+    with T + 1 rows, denormalised, values[T] = V(s_T) for a rollout cut before the episode
+    ends. gamma: one discount, or one per step (T,): from step t to t + 1. A done at step t is a
+    true terminal (the state carries the time): nothing is bootstrapped across it, and the next
+    row belongs to a new episode. Each agent's advantage is the recursion on its own rewards
+    and values.
+    Returns (advantages, returns), each rewards' shape. The backward recursion runs compiled (a
+    per-task rollout has ~3,000 steps; a Python loop of tensor ops cost ~0.1 s of an update).
     """
+    if rewards.dim() == 3:                 # per agent: every (env, agent) its own column
+        T, E, U = rewards.shape
+        adv, ret = gae(rewards.reshape(T, E * U), values.reshape(T + 1, E * U),
+                       dones.repeat_interleave(U, dim=1), gamma, lam)
+        return adv.view(T, E, U), ret.view(T, E, U)
     T = rewards.shape[0]
     g = gamma.to(rewards.dtype) if torch.is_tensor(gamma) else torch.full((T,), gamma,
                                                                          dtype=rewards.dtype)

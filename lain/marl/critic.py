@@ -10,15 +10,20 @@ __all__ = ["VCritic", "ValueNorm", "value_loss"]
 
 
 class VCritic(nn.Module):
-    """HARL's VNet: LayerNorm(state), [Linear, act, LayerNorm] x 2, Linear -> V (normalised)."""
+    """HARL's VNet: LayerNorm(state), [Linear, act, LayerNorm] x 2, Linear -> V (normalised).
 
-    def __init__(self, state_dim: int, hidden: int, activation: str):
+    `heads=None`: the team's V, shape (...,); `heads=n_agents`: each agent's own V from the same
+    body, shape (..., n_agents), for credit by each UAV's own reward (training.credit 'agent')."""
+
+    def __init__(self, state_dim: int, hidden: int, activation: str, heads: int | None = None):
         super().__init__()
+        self.heads = heads
         self.body = _mlp(state_dim, hidden, activation)
-        self.out = _linear(hidden, 1, gain=1.0)
+        self.out = _linear(hidden, heads or 1, gain=1.0)
 
     def forward(self, state: Tensor) -> Tensor:
-        return self.out(self.body(state)).squeeze(-1)
+        v = self.out(self.body(state))
+        return v.squeeze(-1) if self.heads is None else v
 
 
 class ValueNorm(nn.Module):

@@ -1,7 +1,8 @@
 """HAPPO (Zhong, Kuba et al., JMLR 2024), the sequential update; D-HAPPO differs only in the actor.
 
 One update, as in HARL's on-policy HA runner:
-  1. GAE on the team reward with the (denormalised) centralised V.
+  1. GAE with the (denormalised) centralised V: on the team reward, or (training.credit 'agent')
+     on each agent's own reward with the critic's value head of that agent.
   2. A fresh random order of the agents. The factor M starts at 1 for every sample.
   3. For each agent in that order: its old log-probs on the whole batch; `ppo_epochs` epochs of
      minibatch steps on the clipped surrogate weighted by M (Eq. 42-43), plus the entropy bonus
@@ -28,7 +29,7 @@ from lain.marl.critic import ValueNorm, VCritic, value_loss
 from lain.marl.flat import FlatParams
 
 __all__ = ["HAPPO", "Sizes", "AgentBatch", "agent_ratio", "happo_actor_loss", "next_factor",
-           "minibatches"]
+           "minibatches", "explained_variance"]
 
 
 @dataclass(frozen=True)
@@ -105,6 +106,13 @@ def next_factor(factor: Tensor, idx: Tensor, ratio: Tensor) -> Tensor:
     return out
 
 
+def explained_variance(values: Tensor, returns: Tensor) -> float:
+    """1 - Var(returns - V) / Var(returns) of the values predicted at collection: how much of
+    the returns the critic foresaw (1 exact, 0 no better than their mean, NaN constant)."""
+    var = returns.var(unbiased=False)
+    return float(1 - (returns - values).var(unbiased=False) / var) if var > 0 else float("nan")
+
+
 def minibatches(n: int, size: int, rng: np.random.Generator) -> tuple[Tensor, list[slice]]:
     """One epoch: a permutation of range(n) and its split into ceil(n / size) nearly equal
     consecutive parts (each <= size). Callers permute their tensors once per epoch and slice."""
@@ -146,7 +154,8 @@ class HAPPO:
         s = sizes
         self.actors = nn.ModuleList(s.make_actor() for _ in range(s.n_agents)
                                     ).to(self.device)       # one actor per agent: no sharing
-        self.critic = VCritic(s.state_dim, s.hidden, s.activation).to(self.device)
+        self.critic = VCritic(s.state_dim, s.hidden, s.activation,
+                              s.n_agents if cfg.credit == "agent" else None).to(self.device)
         self.value_norm = ValueNorm().to(self.device) if cfg.value_norm else None
         self.actor_flat = [FlatParams(a) for a in self.actors]
         self.critic_flat = FlatParams(self.critic)
@@ -194,16 +203,24 @@ class HAPPO:
         return torch.cat(logp), (torch.cat(latent) if latent[0] is not None else None)
 
     # --- learning ----------------------------------------------------------------------------
-    def update(self, ro: Rollout, rng: np.random.Generator, generator: torch.Generator) -> dict:
+    def advantages(self, ro: Rollout) -> tuple[Tensor, Tensor, Tensor]:
+        """GAE of a rollout: (advantages, returns), each of ro.rewards' shape ((T, E), or
+        (T, E, U) with each agent's own reward), and the denormalised values (T + 1, ...)."""
         cfg = self.cfg
-        self._acting = None                              # the weights change below
-        ro = ro.to(self.device)
         values = self.value_norm.denormalize(ro.values) if self.value_norm else ro.values
         # discount per step: gamma from a slot's last decision to the next slot, substep_gamma
         # between the decisions of one slot (decision task; every step ends a slot otherwise)
         gamma = torch.where(ro.slot_end, cfg.gamma, cfg.substep_gamma).to(values.dtype)
         adv, returns = gae(ro.rewards, values, ro.dones, gamma, cfg.gae_lambda)
-        adv, n = adv.reshape(-1), adv.numel()
+        return adv, returns, values
+
+    def update(self, ro: Rollout, rng: np.random.Generator, generator: torch.Generator) -> dict:
+        cfg = self.cfg
+        self._acting = None                              # the weights change below
+        ro = ro.to(self.device)
+        adv, returns, values = self.advantages(ro)
+        n = ro.dones.numel()                             # samples: (step, env) pairs
+        adv = adv.reshape(n, -1)                         # one column, or one per agent
         factor = torch.ones(n, device=self.device)
         agg = cfg.action_aggregation
         info = {"policy_loss": [], "entropy": [], "diffusion_loss": [], "first_ratio_dev": []}
@@ -211,7 +228,7 @@ class HAPPO:
             b = AgentBatch.of(ro, agent)
             if len(b) == 0:
                 continue
-            a = adv[b.idx]
+            a = adv[b.idx, agent if ro.per_agent else 0]
             a = (a - a.mean()) / (a.std(unbiased=False) + 1e-5)   # HARL: over active samples
             old_logp, old_latent = self.evaluate(agent, b)
             if self.trace is not None:
@@ -220,8 +237,11 @@ class HAPPO:
                               generator, info)
             new_logp, _ = self.evaluate(agent, b)
             factor = next_factor(factor, b.idx, agent_ratio(new_logp, old_logp, b.active, agg))
-        info["value_loss"] = self._train_critic(ro.state.reshape(n, -1), ro.values[:-1].reshape(-1),
-                                                returns.reshape(-1), rng)
+        info["value_ev"] = [explained_variance(values[:-1], returns)]
+        per_sample = (n, -1) if ro.per_agent else (n,)     # the critic's output shape
+        info["value_loss"] = self._train_critic(ro.state.reshape(n, -1),
+                                                ro.values[:-1].reshape(per_sample),
+                                                returns.reshape(per_sample), rng)
         out = {k: float(np.mean(v)) if len(v) else float("nan") for k, v in info.items()}
         out["first_ratio_dev"] = max(info["first_ratio_dev"], default=float("nan"))
         out["log_factor_abs"] = float(factor.log().abs().mean())   # how far M moved from 1

@@ -104,7 +104,9 @@ def bench_learn(methods=("happo", "dhappo"), seeds=(0, 1, 2), steps: int | None 
         plateau = float(curve.val_completion_ratio.iloc[-n:].mean())
         row = {"method": m, "seed": s, "env_steps": int(curve.env_steps.iloc[-1]),
                "wall_s": wall, "cpu_s": cpu, "plateau_completion": plateau,
-               "final_completion": float(curve.val_completion_ratio.iloc[-1])}
+               "final_completion": float(curve.val_completion_ratio.iloc[-1]),
+               # how much of the returns the critic foresaw over the last fifth of the updates
+               "value_ev": float(curve.value_ev.iloc[-n:].mean())}
         k = steps_to(curve, plateau - PLATEAU_TOLERANCE)
         row["steps_to_plateau"], row["wall_s_to_plateau"] = k, k * per_step
         for ref, level in refs.items():

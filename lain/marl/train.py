@@ -199,7 +199,7 @@ class Runner:
         s = self.sizes
         T, E = self.params.scenario.slots, self.cfg.n_envs
         ro = Rollout.empty(T, E, s.n_agents, s.obs_dim, s.state_dim, s.k_pull, s.n_dest,
-                           self.algo.noise_dim)
+                           self.algo.noise_dim, per_agent=self.cfg.credit == "agent")
         env_s = 0.0
         step = env.reset()
         for t in range(T):
@@ -222,13 +222,15 @@ class Runner:
     def _collect_tasks(self) -> tuple[Rollout, pd.DataFrame]:
         """One episode of every env, each slot's tasks decided in sub-steps (lain.decisions,
         the compiled fast path lain.marl.fast): one rollout step per sub-step, rewarded with
-        the mean over agents of the reward of the task each decided (Eq. 38, per task; known
-        once the env has admitted the slot)."""
+        the reward of the task each agent decided (Eq. 38, per task; known once the env has
+        admitted the slot): each agent's own (training.credit 'agent'; 0 where it decided
+        none) or their mean over the agents (team)."""
         t0, c0 = time.perf_counter(), time.process_time()
         clock = time.perf_counter
         env = self._env_for(self.update_idx)
         T, E = self.params.scenario.slots, self.cfg.n_envs
         acting, observation = self.algo.acting(), self.cfg.observation
+        per_agent = self.cfg.credit == "agent"
         slots: list[dict] = []
         env_s = 0.0
         env.reset()
@@ -238,7 +240,8 @@ class Runner:
             step = env.step(out["slot"])
             env_s += clock() - t1
             J = out["actions"].shape[0]
-            out["rewards"] = step.task_reward[:, :, :J].mean(axis=1).T            # (J, E)
+            own = step.task_reward[:, :, :J]                                       # (E, U, J)
+            out["rewards"] = own.transpose(2, 0, 1) if per_agent else own.mean(axis=1).T
             out["dones"] = np.zeros((J, E), bool)
             out["dones"][-1] = step.done
             out["slot_end"] = np.arange(J) == J - 1
@@ -248,8 +251,9 @@ class Runner:
                          "dones", "slot_end")}
         # V of every sub-step in one pass (the critic does not act); the episode has ended
         # (every env at once), so the bootstrap row is never used
-        values = torch.cat([self.algo.values(cat["state"].flatten(0, 1)).cpu().view(-1, E),
-                            torch.zeros(1, E)])
+        v = self.algo.values(cat["state"].flatten(0, 1)).cpu()
+        v = v.view(-1, E, *v.shape[1:])                  # (J_total, E[, U])
+        values = torch.cat([v, torch.zeros(1, *v.shape[1:])])
         ro = Rollout(obs=cat["obs"], state=cat["state"], allowed=cat["allowed"][..., None],
                      active=cat["active"][..., None], actions=cat["actions"][..., None],
                      noise=cat["noise"], values=values, rewards=cat["rewards"],

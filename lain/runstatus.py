@@ -1,0 +1,206 @@
+"""Which run the committed results are, and whether this code would give them.
+
+Two pieces, both read by `python -m lain.readme`, which writes the README's status paragraph:
+
+- the **run record**, `figures/run.json`: the dispatcher (`python -m lain.dispatch`, what
+  `make repro` runs) adds to it every time it finishes stages: the commit it ran from, the
+  profile, the machine, each sitting's start, end and wall time, each stage's seconds. A run
+  resumed in a later sitting from the same commit and profile adds a sitting; another commit or
+  profile starts a new record. It is committed with the run's dvc.lock and outputs.
+- the **status**: one `dvc status --json` against the committed dvc.lock, read as which stages
+  a change of code, notebook, params, profile or tracked output has staled. An output that is
+  only absent (a fresh clone's empty cache) stales nothing: `dvc pull` brings it back.
+"""
+from __future__ import annotations
+
+import json
+import os
+import platform
+import subprocess
+import sys
+from datetime import datetime, timezone
+from pathlib import Path
+
+from lain.atomic import write_text
+
+__all__ = ["RECORD", "record_stage", "read_record", "dvc_status", "stale_stages",
+           "changed_paths", "locked_stages", "paragraph"]
+
+RECORD = Path("figures/run.json")
+# What dvc status says of a path that is only missing here, not changed.
+ABSENT = ("deleted", "not in cache")
+# The paths whose change means other code, not only other outputs.
+SOURCES = ("lain", "notebooks", "params.yaml", "dvc.yaml", "profile.yaml")
+
+
+def _git(root: Path, *args: str) -> str | None:
+    try:
+        out = subprocess.run(["git", *args], cwd=root, capture_output=True, text=True, timeout=30)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out.stdout.strip() if out.returncode == 0 else None
+
+
+def _cpu() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def _profile(root: Path) -> str | None:
+    try:
+        import yaml
+        return yaml.safe_load((root / "profile.yaml").read_text()).get("profile")
+    except (OSError, AttributeError, ValueError):
+        return None
+
+
+def read_record(root: str | Path = ".") -> dict | None:
+    """figures/run.json, or None where there is none (or it does not parse)."""
+    try:
+        return json.loads((Path(root) / RECORD).read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def record_stage(root: str | Path, started: datetime, wall_s: float, stage: str,
+                 seconds: float, jobs: int) -> dict:
+    """Add a stage the dispatcher just finished to figures/run.json, in the sitting that began at
+    `started` (written after every stage, so a sitting cut off keeps what it finished)."""
+    root = Path(root)
+    commit = _git(root, "rev-parse", "HEAD")
+    dirty = bool(_git(root, "status", "--porcelain", "--", *SOURCES))
+    profile = _profile(root)
+    rec = read_record(root)
+    if not rec or (rec.get("commit"), rec.get("dirty"), rec.get("profile")) != (commit, dirty,
+                                                                                 profile):
+        rec = {"commit": commit, "dirty": dirty, "profile": profile, "sittings": [], "stages": {}}
+    began = started.astimezone(timezone.utc).isoformat(timespec="seconds")
+    sitting = next((s for s in rec["sittings"] if s["started"] == began), None)
+    if sitting is None:
+        sitting = {"started": began, "stages": 0, "jobs": jobs, "cpu": _cpu(),
+                   "cores": os.cpu_count()}
+        rec["sittings"].append(sitting)
+    sitting.update(ended=datetime.now(timezone.utc).isoformat(timespec="seconds"),
+                   wall_s=round(wall_s, 1), stages=sitting["stages"] + 1)
+    rec["stages"][stage] = round(seconds, 1)
+    (root / RECORD).parent.mkdir(parents=True, exist_ok=True)
+    write_text(root / RECORD, json.dumps(rec, indent=1, sort_keys=True) + "\n")
+    return rec
+
+
+def dvc_status(root: str | Path = ".") -> dict:
+    """`dvc status --json` here (one call), parsed; an error names what dvc said."""
+    proc = subprocess.run([sys.executable, "-m", "dvc", "status", "--json"], cwd=root,
+                          capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise RuntimeError(f"dvc status failed: {proc.stderr.strip()[-2000:]}")
+    return json.loads(proc.stdout or "{}")
+
+
+def _changes(entry) -> tuple[bool, set[str]]:
+    """(stale?, the source paths it names) for one stage's list of dvc status entries."""
+    stale, paths = False, set()
+    for item in entry:
+        if isinstance(item, str):                      # "changed command", "always changed", ...
+            stale = True
+            if "command" in item:
+                paths.add("dvc.yaml")
+            continue
+        for kind, changed in item.items():
+            for path, how in changed.items():
+                if isinstance(how, dict):              # params: {section: "modified"}
+                    stale = True
+                    paths.add(f"{path} ({', '.join(sorted(how))})")
+                elif how not in ABSENT:
+                    stale = True
+                    if kind == "changed deps" and path.split("/")[0] in SOURCES:
+                        paths.add(path)
+    return stale, paths
+
+
+def stale_stages(status: dict) -> list[str]:
+    """The stages a change (not an absence) stales, sorted."""
+    return sorted(s for s, entry in status.items() if _changes(entry)[0])
+
+
+def changed_paths(status: dict) -> list[str]:
+    """The code, notebook, params and pipeline paths whose change stales a stage, sorted."""
+    return sorted(set().union(*(_changes(e)[1] for e in status.values())) if status else set())
+
+
+def _duration(seconds: float) -> str:
+    m = int(round(seconds / 60))
+    return f"{m // 60} h {m % 60} min" if m >= 60 else f"{m} min"
+
+
+def _run_words(rec: dict) -> str:
+    sit = rec.get("sittings") or []
+    commit = (rec.get("commit") or "an unknown commit")[:10]
+    dirty = " with uncommitted changes" if rec.get("dirty") else ""
+    if not sit:
+        return f"the `{rec.get('profile')}` run of commit `{commit}`{dirty}"
+    first, last = sit[0], sit[-1]
+    wall = sum(s["wall_s"] for s in sit)
+    machines = sorted({f"{s['cpu']}, {s['cores']} cores, JOBS={s['jobs']}" for s in sit})
+    when = f"{first['started'][:16].replace('T', ' ')} to {last['ended'][:16].replace('T', ' ')} UTC"
+    kinds: dict[str, float] = {}
+    for stage, sec in (rec.get("stages") or {}).items():
+        kinds[stage.split("@")[0]] = kinds.get(stage.split("@")[0], 0.0) + sec
+    longest = ", ".join(f"{k} {_duration(v)}" for k, v in
+                        sorted(kinds.items(), key=lambda kv: -kv[1])[:4])
+    return (f"the `{rec.get('profile')}` run of commit `{commit}`{dirty}, {when}, on "
+            f"{'; '.join(machines)}: {_duration(wall)} of dispatcher wall time in {len(sit)} "
+            f"sitting{'s' if len(sit) > 1 else ''} ({len(rec.get('stages') or {})} stages; "
+            f"stage time summed by kind, the longest: {longest})")
+
+
+def locked_stages(root: str | Path = ".") -> list[str]:
+    """The stages dvc.lock records (none where there is no dvc.lock)."""
+    try:
+        import yaml
+        return sorted(yaml.safe_load((Path(root) / "dvc.lock").read_text()).get("stages") or {})
+    except (OSError, AttributeError, ValueError):
+        return []
+
+
+def _shown(paths: list[str], most: int = 6) -> str:
+    """The changed paths in words: a directory only where none of its files is named; past
+    `most` files of one top folder, a count."""
+    if not paths:
+        return "tracked outputs"
+    files = [p for p in paths if not any(q.startswith(p + "/") for q in paths)]
+    by_top: dict[str, list[str]] = {}
+    for p in files:
+        by_top.setdefault(p.split("/")[0] if "/" in p else p, []).append(p)
+    words = []
+    for top, ps in by_top.items():
+        words += [f"`{p}`" for p in ps[:most]]
+        if len(ps) > most:
+            words.append(f"{len(ps) - most} more under `{top}/`")
+    return ", ".join(words)
+
+
+def paragraph(status: dict, record: dict | None, locked: list[str],
+              block_profile: str | None = None) -> str:
+    """The README's status paragraph for this `dvc status`, run record and dvc.lock size."""
+    stale, paths = stale_stages(status), changed_paths(status)
+    which = _run_words(record) if record else "an earlier commit's run (it left no run record)"
+    profile = record.get("profile") if record else None
+    block = ""
+    if block_profile and block_profile != profile:
+        block = (f" The results block below is the `{block_profile}` profile's report, not "
+                 "that run's.")
+    if not stale:
+        return (f"The results below are this code's run: {which}. `dvc status` finds no stage "
+                f"changed against dvc.lock.{block}")
+    new = len(set(stale) - set(locked))
+    news = f", {new} of them not in dvc.lock" if new else ""
+    return (f"The results below are not this code's: dvc.lock, the figures and "
+            f"figures/claims.md are {which}. Changed since: {_shown(paths)}, which "
+            f"stales {len(stale)} stages directly{news} (`dvc status`; `make repro` reruns them "
+            f"and what reads their outputs).{block}")

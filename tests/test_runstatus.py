@@ -1,0 +1,127 @@
+"""The README's status paragraph: which run the committed results are (the run record the
+dispatcher writes) and what `dvc status` says changed since; `python -m lain.readme --check`
+fails where the committed paragraph is not what they imply."""
+import json
+import subprocess
+import sys
+from datetime import datetime, timezone
+from pathlib import Path
+
+import pytest
+
+from lain import readme, runstatus
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# What `dvc status --json` prints, trimmed: a fresh clone's absent outputs, and real changes.
+ABSENT_ONLY = {
+    "train@happo-default-0": [{"changed deps": {"runs/resolved/policies/default.json": "deleted"}},
+                              {"changed outs": {"models/happo/default/0": "not in cache"}}],
+    "fig@fig5": [{"changed deps": {"results/fig5": "deleted"}}],
+}
+CHANGED = {
+    **ABSENT_ONLY,
+    "params": [{"changed deps": {"lain/config.py": "modified",
+                                 "params.yaml": {"training": "modified", "scenario": "new"}}},
+               {"changed outs": {"runs/resolved": "not in cache"}}],
+    "evaluate@fig5-2": [{"changed deps": {"lain": "modified", "lain/marl": "modified",
+                                          "models/happo/fig5_2": "deleted"}}],
+    "table2": ["changed command"],
+    "report": [{"changed outs": {"figures/claims.md": "modified"}}],
+}
+RECORD = {"commit": "0123456789abcdef", "dirty": False, "profile": "default",
+          "stages": {"train@happo-default-0": 3000.0, "train@happo-default-1": 1200.0,
+                     "evaluate@fig5-2": 60.0},
+          "sittings": [{"started": "2026-12-22T07:00:00+00:00", "ended": "2026-12-22T08:00:00+00:00",
+                        "wall_s": 3600.0, "jobs": 2, "stages": 2, "cpu": "AMD EPYC", "cores": 2},
+                       {"started": "2026-12-23T07:00:00+00:00", "ended": "2026-12-23T07:30:00+00:00",
+                        "wall_s": 1500.0, "jobs": 2, "stages": 1, "cpu": "AMD EPYC", "cores": 2}]}
+
+
+def test_an_absent_output_stales_nothing_and_a_change_does():
+    assert runstatus.stale_stages(ABSENT_ONLY) == []
+    assert runstatus.changed_paths(ABSENT_ONLY) == []
+    assert runstatus.stale_stages(CHANGED) == ["evaluate@fig5-2", "params", "report", "table2"]
+    assert runstatus.changed_paths(CHANGED) == [
+        "dvc.yaml", "lain", "lain/config.py", "lain/marl", "params.yaml (scenario, training)"]
+
+
+def test_the_paragraph_of_this_codes_run_names_the_run():
+    text = runstatus.paragraph(ABSENT_ONLY, RECORD, ["fig@fig5", "train@happo-default-0"])
+    assert text.startswith("The results below are this code's run: the `default` run of "
+                           "commit `0123456789`")
+    assert "2026-12-22 07:00 to 2026-12-23 07:30 UTC" in text
+    assert "AMD EPYC, 2 cores, JOBS=2" in text
+    assert "1 h 25 min of dispatcher wall time in 2 sittings" in text    # 3600 s + 1500 s
+    assert "(3 stages; stage time summed by kind, the longest: train 1 h 10 min, " \
+           "evaluate 1 min)" in text                                     # 4200 s; 60 s
+    assert "finds no stage changed" in text and "not this code's" not in text
+
+
+def test_the_paragraph_of_a_stale_run_says_what_changed_and_how_much_it_stales():
+    text = runstatus.paragraph(CHANGED, None, ["params", "report", "table2"], "smoke")
+    assert text.startswith("The results below are not this code's: dvc.lock, the figures and "
+                           "figures/claims.md are an earlier commit's run (it left no run record)")
+    # a folder is named only where none of its files is
+    assert ("Changed since: `dvc.yaml`, `lain/config.py`, `lain/marl`, "
+            "`params.yaml (scenario, training)`, which stales 4 stages directly, 1 of them not "
+            "in dvc.lock") in text
+    assert "the `smoke` profile's report" in text
+
+
+def test_many_changed_files_are_counted_past_a_few():
+    paths = [f"lain/m{i}.py" for i in range(9)] + ["notebooks/a.ipynb"]
+    assert runstatus._shown(paths, most=6) == ", ".join(
+        [f"`lain/m{i}.py`" for i in range(6)] + ["3 more under `lain/`", "`notebooks/a.ipynb`"])
+
+
+def _git(cwd: Path, *args: str) -> None:
+    subprocess.run(["git", "-c", "user.name=t", "-c", "user.email=t@t", *args], cwd=cwd,
+                   check=True, capture_output=True)
+
+
+def test_the_record_adds_stages_to_a_sitting_and_starts_anew_at_another_commit(tmp_path):
+    (tmp_path / "profile.yaml").write_text("profile: default\n")
+    _git(tmp_path, "init", "-q")
+    _git(tmp_path, "add", "profile.yaml")
+    _git(tmp_path, "commit", "-qm", "one")
+    began = datetime(2026, 12, 22, 7, 0, tzinfo=timezone.utc)
+    runstatus.record_stage(tmp_path, began, 100.0, "a", 90.0, 2)
+    rec = runstatus.record_stage(tmp_path, began, 250.0, "b", 140.0, 2)
+    assert rec["stages"] == {"a": 90.0, "b": 140.0} and rec["profile"] == "default"
+    assert [(s["started"], s["stages"], s["wall_s"]) for s in rec["sittings"]] == [
+        ("2026-12-22T07:00:00+00:00", 2, 250.0)]
+    later = datetime(2026, 12, 23, 7, 0, tzinfo=timezone.utc)       # resumed: a second sitting
+    rec = runstatus.record_stage(tmp_path, later, 10.0, "c", 9.0, 2)
+    assert len(rec["sittings"]) == 2 and sorted(rec["stages"]) == ["a", "b", "c"]
+    assert runstatus.read_record(tmp_path) == rec
+    (tmp_path / "profile.yaml").write_text("profile: default\n# changed\n")
+    _git(tmp_path, "commit", "-qam", "two")                         # another commit: a new run
+    rec = runstatus.record_stage(tmp_path, later, 20.0, "a", 19.0, 2)
+    assert rec["stages"] == {"a": 19.0} and len(rec["sittings"]) == 1
+
+
+def test_the_command_writes_the_status_and_check_fails_on_a_stale_one(tmp_path, monkeypatch,
+                                                                      capsys):
+    monkeypatch.setattr(runstatus, "dvc_status", lambda root: CHANGED)
+    monkeypatch.setattr(runstatus, "read_record", lambda root: None)
+    monkeypatch.setattr(runstatus, "locked_stages", lambda root: ["params"])
+    md, block = tmp_path / "README.md", tmp_path / "results.md"
+    block.write_text("Profile `default`: numbers\n")
+    md.write_text("# T\n\n<!-- status -->typed by hand<!-- /status -->\n\n<!-- results:begin -->\n"
+                  "Profile `default`: numbers\n<!-- results:end -->\n")
+    args = ["--readme", str(md), "--block", str(block), "--root", str(tmp_path)]
+    assert readme.main(args + ["--check"]) == 1
+    assert "status paragraph is not what" in capsys.readouterr().err
+    assert "typed by hand" in md.read_text()                        # --check changes nothing
+    assert readme.main(args) == 0
+    assert "which stales 4 stages directly" in md.read_text().replace("\n", " ")
+    assert readme.main(args + ["--check"]) == 0
+
+
+def test_the_readme_status_is_what_dvc_status_says_here():
+    """The committed README against this checkout's `dvc status`: a change to code, a notebook,
+    params or the pipeline without `python -m lain.readme` fails here."""
+    run = subprocess.run([sys.executable, "-m", "lain.readme", "--check"], cwd=ROOT,
+                         capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
