@@ -19,13 +19,18 @@ from pathlib import Path
 import pytest
 import yaml
 
+from lain.runstatus import RECORD
+
 from conftest import (BIN, STAGE, STAGE_UPDATES, _dvc, _env, checkpoint_update, copy_project,
                       dvc_object, lock_md5, lock_outs, longer_stage, printed, ran_stages,
                       same_weights, scratch_copy, sha)
 
 
 def _figures(work: Path) -> dict[str, str]:
-    return {p.name: sha(p) for p in sorted((work / "figures").iterdir())}
+    """The figures the stages write, by name; not the dispatcher's run record (plain `dvc
+    repro` writes none, and it carries the times of the run)."""
+    return {p.name: sha(p) for p in sorted((work / "figures").iterdir())
+            if p.name != RECORD.name}
 
 
 def _push(work: Path, remote: Path) -> None:
