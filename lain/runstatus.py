@@ -102,7 +102,21 @@ def dvc_status(root: str | Path = ".") -> dict:
     return json.loads(proc.stdout or "{}")
 
 
-def _changes(entry) -> tuple[bool, set[str]]:
+def _produced(status: dict) -> set[str]:
+    """The output paths dvc status names: what the pipeline itself writes."""
+    return {path for entry in status.values() for item in entry if isinstance(item, dict)
+            for path in item.get("changed outs", {})}
+
+
+def _inside(path: str, produced: set[str]) -> bool:
+    """Whether a dep is, holds or lies in a stage's output: its change is that stage's, which
+    dvc status reports (a fresh clone's `results/`, holding only its .gitignore, is not a
+    change of its own)."""
+    return any(o == path or o.startswith(path + "/") or path.startswith(o + "/")
+               for o in produced)
+
+
+def _changes(entry, produced: set[str] = frozenset()) -> tuple[bool, set[str]]:
     """(stale?, the source paths it names) for one stage's list of dvc status entries."""
     stale, paths = False, set()
     for item in entry:
@@ -116,7 +130,8 @@ def _changes(entry) -> tuple[bool, set[str]]:
                 if isinstance(how, dict):              # params: {section: "modified"}
                     stale = True
                     paths.add(f"{path} ({', '.join(sorted(how))})")
-                elif how not in ABSENT:
+                elif how not in ABSENT and not (kind == "changed deps"
+                                                and _inside(path, produced)):
                     stale = True
                     if kind == "changed deps" and path.split("/")[0] in SOURCES:
                         paths.add(path)
@@ -125,12 +140,15 @@ def _changes(entry) -> tuple[bool, set[str]]:
 
 def stale_stages(status: dict) -> list[str]:
     """The stages a change (not an absence) stales, sorted."""
-    return sorted(s for s, entry in status.items() if _changes(entry)[0])
+    produced = _produced(status)
+    return sorted(s for s, entry in status.items() if _changes(entry, produced)[0])
 
 
 def changed_paths(status: dict) -> list[str]:
     """The code, notebook, params and pipeline paths whose change stales a stage, sorted."""
-    return sorted(set().union(*(_changes(e)[1] for e in status.values())) if status else set())
+    produced = _produced(status)
+    return sorted(set().union(*(_changes(e, produced)[1] for e in status.values()))
+                  if status else set())
 
 
 def _duration(seconds: float) -> str:

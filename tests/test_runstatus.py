@@ -18,6 +18,9 @@ ABSENT_ONLY = {
     "train@happo-default-0": [{"changed deps": {"runs/resolved/policies/default.json": "deleted"}},
                               {"changed outs": {"models/happo/default/0": "not in cache"}}],
     "fig@fig5": [{"changed deps": {"results/fig5": "deleted"}}],
+    "evaluate@fig5-default": [{"changed outs": {"results/fig5/default.csv": "not in cache"}}],
+    # a fresh clone's results/ holds only its .gitignore: "modified", but by absent outputs
+    "report": [{"changed deps": {"results": "modified", "models/happo": "deleted"}}],
 }
 CHANGED = {
     **ABSENT_ONLY,
@@ -27,7 +30,8 @@ CHANGED = {
     "evaluate@fig5-2": [{"changed deps": {"lain": "modified", "lain/marl": "modified",
                                           "models/happo/fig5_2": "deleted"}}],
     "table2": ["changed command"],
-    "report": [{"changed outs": {"figures/claims.md": "modified"}}],
+    "report": [{"changed deps": {"results": "modified"}},
+               {"changed outs": {"figures/claims.md": "modified"}}],
 }
 RECORD = {"commit": "0123456789abcdef", "dirty": False, "profile": "default",
           "stages": {"train@happo-default-0": 3000.0, "train@happo-default-1": 1200.0,
