@@ -8,11 +8,13 @@ Agents are ``uav_0 .. uav_{U-1}``; they all live for the whole episode (``scenar
 steps) and all terminate together at its end (finite horizon; the time fraction is in the
 observation and the state, so this is a termination, not a truncation).
 
-Observation of an agent: ``{"observation": float32 (obs_dim,), "action_mask": tuple of k_pull
-int8 arrays (n_dest,)}``. The mask is a *tuple of rows* because that is the form gymnasium's
-``MultiDiscrete.sample(mask=...)`` takes (and what ``pettingzoo.test`` passes to it); use
-``np.stack(obs["action_mask"])`` for the (k_pull, n_dest) array. Row j allows destination d for
-the task in pull slot j; an empty slot allows only 0 (local), which is always allowed.
+Observation of an agent: ``{"observation": float32 (obs_dim,), "action_mask": int8
+(k_pull * n_dest,)}``, the mask one flat array beside the observation as in PettingZoo's classic
+envs: the form SB3's ``MultiInputPolicy`` takes (no nested space) and masked learners read
+(sb3-contrib's MaskablePPO splits it by the action's ``nvec``). ``mask.reshape(k_pull, n_dest)``
+gives the rows: row j allows destination d for the task in pull slot j; an empty slot allows only
+0 (local), which is always allowed. ``action_space(agent).sample(mask=obs["action_mask"])``
+draws allowed destinations (the space also takes gymnasium's tuple of rows).
 
 Action of an agent: ``MultiDiscrete([n_dest] * k_pull)``, one destination per pull slot
 (0 = local, 1..U-1 the other UAVs in index order skipping itself, then the TBSs, then the ABS).
@@ -37,9 +39,17 @@ simulator) is returned by the next ``reset()`` without a seed.
 
 ``reset(seed=s)`` rebuilds the simulator with seed ``s`` (episode 0 of that seed, so the same
 seed gives the same episode); ``reset()`` without a seed goes on to the seed's next episode.
+``stream=i`` plays the seed's episode stream i: ``lain.evaluate.evaluate(..., seed=s)``'s episode
+i is ``parallel_env(..., stream=i)``'s ``reset(seed=s)``.
+
+Trained elsewhere, played here: a policy trained on this env with parameter sharing (e.g. SB3's
+PPO through SuperSuit's vector env, PettingZoo's tutorial path) is an offloader of
+``lain.evaluate`` through :class:`ModelOffloader`; :func:`vec_action_masks` gives MaskablePPO
+the masks of SuperSuit's vector env. docs/layout.md shows both.
 """
 from __future__ import annotations
 
+import inspect
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -50,14 +60,16 @@ from pettingzoo import ParallelEnv
 from lain.config import Params, load_params, with_overrides
 from lain.env import BatchedEnv, Step
 
-__all__ = ["parallel_env", "IAGCNParallelEnv"]
+__all__ = ["parallel_env", "IAGCNParallelEnv", "FlatMaskMultiDiscrete", "ModelOffloader",
+           "vec_action_masks"]
 
 
-def parallel_env(params: Params | str | Path | None = None, seed: int = 0,
+def parallel_env(params: Params | str | Path | None = None, seed: int = 0, stream: int = 0,
                  **overrides: Any) -> "IAGCNParallelEnv":
     """The IAGCN ParallelEnv. ``params``: a Params object, a params.yaml path, or None for
-    ``params.yaml`` in the current directory. ``overrides``: dotted keys with ``__`` for the
-    dots, e.g. ``scenario__n_uavs=2`` (validated: a bad value raises ConfigError)."""
+    ``params.yaml`` in the current directory. ``stream``: which of the seed's episode streams
+    it plays. ``overrides``: dotted keys with ``__`` for the dots, e.g. ``scenario__n_uavs=2``
+    (validated: a bad value raises ConfigError)."""
     if params is None:
         params = load_params()
     elif isinstance(params, (str, Path)):
@@ -65,7 +77,25 @@ def parallel_env(params: Params | str | Path | None = None, seed: int = 0,
     elif not isinstance(params, Params):
         raise TypeError(f"params: expected Params, a path or None, got {type(params).__name__}")
     dotted = {k.replace("__", "."): v for k, v in overrides.items()}
-    return IAGCNParallelEnv(with_overrides(params, dotted), seed=seed)
+    return IAGCNParallelEnv(with_overrides(params, dotted), seed=seed, stream=stream)
+
+
+class FlatMaskMultiDiscrete(spaces.MultiDiscrete):
+    """MultiDiscrete whose ``sample(mask=...)`` also takes the rows' masks concatenated (the
+    observation's flat ``action_mask``): gymnasium's own takes only a tuple of rows, and
+    PettingZoo's API test passes the observation's mask as it is."""
+
+    def sample(self, mask=None, probability=None):
+        if mask is not None and not isinstance(mask, tuple):
+            mask = tuple(np.split(np.asarray(mask, np.int8), np.cumsum(self.nvec)[:-1]))
+        return super().sample(mask=mask, probability=probability)
+
+
+def _agent_obs(obs: np.ndarray, mask: np.ndarray) -> dict[str, np.ndarray]:
+    """Agent observation(s) from the simulator's obs (..., obs_dim) and mask (..., k_pull,
+    n_dest): the one packing, shared by the env and ModelOffloader."""
+    return {"observation": obs,
+            "action_mask": mask.reshape(*mask.shape[:-2], -1).astype(np.int8)}
 
 
 class IAGCNParallelEnv(ParallelEnv):
@@ -73,11 +103,11 @@ class IAGCNParallelEnv(ParallelEnv):
 
     metadata = {"name": "lain_iagcn_v0", "render_modes": []}
 
-    def __init__(self, params: Params, seed: int = 0):
+    def __init__(self, params: Params, seed: int = 0, stream: int = 0):
         self.params = params
         self.scenario = params.scenario
         self.render_mode = None
-        self.seed = int(seed)
+        self.seed, self.stream = int(seed), int(stream)
         self.batched = self._make(self.seed)
         b = self.batched
         self.n_uavs, self.k_pull, self.n_dest = b.n_agents, b.k_pull, b.n_dest
@@ -87,16 +117,17 @@ class IAGCNParallelEnv(ParallelEnv):
         self.state_space = spaces.Box(0.0, np.inf, (b.state_dim,), np.float32)
         self._obs_space = spaces.Dict({
             "observation": spaces.Box(0.0, np.inf, (b.obs_dim,), np.float32),
-            "action_mask": spaces.Tuple([spaces.MultiBinary(self.n_dest)] * self.k_pull),
+            "action_mask": spaces.MultiBinary(self.k_pull * self.n_dest),
         })
-        self._act_space = {a: spaces.MultiDiscrete(np.full(self.k_pull, self.n_dest))
+        self._act_space = {a: FlatMaskMultiDiscrete(np.full(self.k_pull, self.n_dest))
                            for a in self.possible_agents}
         self._step: Step | None = None      # what the agents see now
         self._pending: Step | None = None   # the simulator's next-episode start, not yet shown
         self._started = False
 
     def _make(self, seed: int) -> BatchedEnv:
-        return BatchedEnv(self.scenario, n_envs=1, seed=seed, ledger=False, masked="local")
+        return BatchedEnv(self.scenario, n_envs=1, seed=seed, ledger=False, masked="local",
+                          episode_ids=[self.stream])
 
     # --- spaces --------------------------------------------------------------------------
     # Built once: the same object on every call (pettingzoo's API test checks this).
@@ -165,8 +196,7 @@ class IAGCNParallelEnv(ParallelEnv):
         return obs, rewards, terms, truncs, infos
 
     def _observations(self, st: Step) -> dict[str, dict[str, Any]]:
-        mask = st.action_mask[0].astype(np.int8)
-        return {ag: {"observation": st.obs[0, u], "action_mask": tuple(mask[u])}
+        return {ag: _agent_obs(st.obs[0, u], st.action_mask[0, u])
                 for u, ag in enumerate(self.possible_agents)}
 
     def _infos(self, st: Step, n_rep: np.ndarray | None) -> dict[str, dict[str, Any]]:
@@ -186,3 +216,58 @@ class IAGCNParallelEnv(ParallelEnv):
 
     def close(self) -> None:
         pass
+
+
+class ModelOffloader:
+    """A policy trained on this env with parameter sharing, as an offloader ``(env, step) ->
+    actions`` that ``lain.evaluate.evaluate`` plays beside the paper's methods. ``model``:
+    anything with ``predict(obs, deterministic=True) -> (actions, state)`` taking a batch of
+    agent observations (an SB3 model; MaskablePPO is handed the masks as ``action_masks``).
+    Every UAV of every episode is one row of the batch, packed as this env packs it; a
+    destination the mask forbids is played as local, as this env plays it, and counted in
+    ``masked_replaced``. ``name``: the ``method`` column (default: the model's class name)."""
+
+    def __init__(self, model, name: str | None = None):
+        self.model = model
+        self.__name__ = name or type(model).__name__
+        self._pass_masks = "action_masks" in inspect.signature(model.predict).parameters
+        self.masked_replaced = 0
+
+    def __call__(self, env: BatchedEnv, step: Step) -> np.ndarray:
+        E, U, K, D = step.action_mask.shape
+        obs = _agent_obs(step.obs.reshape(E * U, -1), step.action_mask.reshape(E * U, K, D))
+        kw = {"action_masks": obs["action_mask"].astype(bool)} if self._pass_masks else {}
+        act, _ = self.model.predict(obs, deterministic=True, **kw)
+        act = np.asarray(act, np.int64).reshape(E, U, K)
+        allowed = np.take_along_axis(step.action_mask, act[..., None], axis=-1)[..., 0]
+        self.masked_replaced += int((~allowed).sum())
+        return np.where(allowed, act, 0)
+
+
+def vec_action_masks(venv):
+    """``venv``, an SB3 VecEnv of this env's agents (SuperSuit's ``concat_vec_envs_v1(...,
+    base_class="stable_baselines3")``), with the ``action_masks()`` method that sb3-contrib's
+    MaskablePPO asks its env for: the flat masks of the latest observations. SuperSuit's vector
+    env has no such method, and MaskablePPO does not read masks from the observation."""
+    from stable_baselines3.common.vec_env import VecEnvWrapper   # SB3: a test extra
+
+    class VecActionMasks(VecEnvWrapper):
+        def reset(self):
+            self._obs = self.venv.reset()
+            return self._obs
+
+        def step_wait(self):
+            out = self.venv.step_wait()
+            self._obs = out[0]     # after a done, the next episode's start: what is acted on
+            return out
+
+        def has_attr(self, attr_name):
+            return attr_name == "action_masks" or super().has_attr(attr_name)
+
+        def env_method(self, method_name, *args, indices=None, **kwargs):
+            if method_name != "action_masks":
+                return self.venv.env_method(method_name, *args, indices=indices, **kwargs)
+            masks = self._obs["action_mask"].astype(bool)
+            return list(masks[self._get_indices(indices)])
+
+    return VecActionMasks(venv)

@@ -22,11 +22,11 @@ def masked_sample(env, obs):
     return {a: env.action_space(a).sample(mask=obs[a]["action_mask"]) for a in env.agents}
 
 
-def last_allowed(obs):
+def last_allowed(obs, k_pull=SMALL["scenario__k_pull"]):
     """A fixed rule: the highest-index allowed destination of every pull slot."""
     out = {}
     for a, o in obs.items():
-        m = np.stack(o["action_mask"])
+        m = o["action_mask"].reshape(k_pull, -1)
         out[a] = (m.shape[1] - 1 - np.argmax(m[:, ::-1], axis=1)).astype(np.int64)
     return out
 
@@ -63,6 +63,30 @@ def test_agents_and_spaces():
     assert env.state_space.contains(env.state())
     assert env.render() is None
     env.close()
+
+
+def test_mask_is_one_flat_array_of_the_simulators_rows():
+    from lain.env import BatchedEnv
+    env = small()
+    obs, _ = env.reset(seed=1)
+    step = BatchedEnv(env.scenario, n_envs=1, seed=1).reset()
+    K, D = env.k_pull, env.n_dest
+    for u, a in enumerate(env.possible_agents):
+        m = obs[a]["action_mask"]
+        assert m.shape == (K * D,) and m.dtype == np.int8
+        np.testing.assert_array_equal(m.reshape(K, D), step.action_mask[0, u])
+        # gymnasium's form, a tuple of rows, is still taken by the action space.
+        rows = tuple(m.reshape(K, D))
+        assert all(m.reshape(K, D)[j, d] for j, d in enumerate(env.action_space(a).sample(rows)))
+
+
+def test_stream_plays_that_episode_of_an_evaluate_batch():
+    from lain.env import BatchedEnv
+    # evaluate(..., episodes=3, seed=7) plays env i of this batch.
+    first = BatchedEnv(small().scenario, n_envs=3, seed=7).reset().obs
+    for i in range(3):
+        obs, _ = small(stream=i).reset(seed=7)
+        np.testing.assert_array_equal(obs["uav_1"]["observation"], first[i, 1])
 
 
 def test_masked_sampling_episode():
