@@ -3,6 +3,10 @@
 # Executed notebooks and results are cached outs; figures are small outs kept in git.
 # `--engine lain`: papermill's engine, the kernel stopped at once after the last cell
 # (lain/papermill_engine.py).
+# A stage's lain/ deps are the files its notebook (or `python -m lain.X`) runs: its imports
+# followed through lain's own, those inside functions included. `python -m lain.deps` prints
+# them per stage, to paste here; tests/test_deps.py fails when a list here differs. Other
+# stages' outputs are listed as the files (or folders holding only outputs) a stage reads.
 vars:
   - profile.yaml
 
@@ -17,7 +21,10 @@ stages:
   params:
     cmd: python -m lain.resolve ${profile} runs/resolved --profile-file profile.yaml
     deps:
+      - lain/__init__.py
+      - lain/atomic.py
       - lain/config.py
+      - lain/energy.py
       - lain/experiments.py
       - lain/resolve.py
       - profile.yaml
@@ -34,8 +41,11 @@ stages:
       - runs/resolved/sections/scenario.json
       - runs/resolved/sections/training.json
       - notebooks/table2.ipynb
-      - lain/report.py
+      - lain/__init__.py
+      - lain/atomic.py
       - lain/config.py
+      - lain/energy.py
+      - lain/report.py
     outs:
       - runs/table2.ipynb
       - figures/table2.md:
@@ -50,7 +60,39 @@ stages:
       - runs/resolved/sections/baselines.json
       - runs/resolved/sections/evaluation.json
       - notebooks/explore.ipynb
-      - lain
+      - lain/__init__.py
+      - lain/assigners.py
+      - lain/atomic.py
+      - lain/auction.py
+      - lain/baselines.py
+      - lain/bounds.py
+      - lain/calibrate.py
+      - lain/channel.py
+      - lain/config.py
+      - lain/decision_kernels.py
+      - lain/decisions.py
+      - lain/deps.py
+      - lain/energy.py
+      - lain/env.py
+      - lain/evaluate.py
+      - lain/experiments.py
+      - lain/marl/__init__.py
+      - lain/marl/acting.py
+      - lain/marl/actors.py
+      - lain/marl/buffer.py
+      - lain/marl/checkpoint.py
+      - lain/marl/critic.py
+      - lain/marl/fast.py
+      - lain/marl/flat.py
+      - lain/marl/happo.py
+      - lain/marl/policy.py
+      - lain/marl/tanh.py
+      - lain/marl/train.py
+      - lain/methods.py
+      - lain/obs_rule.py
+      - lain/plots.py
+      - lain/theme.py
+      - lain/world.py
     outs:
       - runs/explore.ipynb
       - figures/explore_map.pdf:
@@ -74,7 +116,37 @@ stages:
       - runs/resolved/sections/evaluation.json
       - runs/resolved/sweeps
       - notebooks/baselines.ipynb
-      - lain
+      - lain/__init__.py
+      - lain/assigners.py
+      - lain/atomic.py
+      - lain/auction.py
+      - lain/baselines.py
+      - lain/channel.py
+      - lain/config.py
+      - lain/decision_kernels.py
+      - lain/decisions.py
+      - lain/deps.py
+      - lain/energy.py
+      - lain/env.py
+      - lain/evaluate.py
+      - lain/experiments.py
+      - lain/marl/__init__.py
+      - lain/marl/acting.py
+      - lain/marl/actors.py
+      - lain/marl/buffer.py
+      - lain/marl/checkpoint.py
+      - lain/marl/critic.py
+      - lain/marl/fast.py
+      - lain/marl/flat.py
+      - lain/marl/happo.py
+      - lain/marl/policy.py
+      - lain/marl/tanh.py
+      - lain/marl/train.py
+      - lain/methods.py
+      - lain/obs_rule.py
+      - lain/plots.py
+      - lain/theme.py
+      - lain/world.py
     outs:
       - runs/baselines.ipynb
       - results/baselines_fig5.csv
@@ -99,7 +171,8 @@ stages:
   # The models persist (dvc leaves them in place when it reruns a stage), so that an interrupted
   # stage resumes from its last checkpoint; `-p foreign restart` makes train() resume only an
   # interrupted run of the same run and training code, and start over from anything else.
-  # The code deps are lain.marl.train.TRAINING_CODE (the checkpoint's code fingerprint; tested).
+  # Their code deps are also what the checkpoint's code fingerprint hashes
+  # (lain.marl.train.TRAINING_CODE, from the same walk of the train notebook's imports).
   train:
     matrix:
       method: [happo, dhappo]
@@ -113,16 +186,32 @@ stages:
     deps:
       - runs/resolved/policies/${item.setting}.json
       - notebooks/train.ipynb
-      - lain/marl
-      - lain/env.py
-      - lain/world.py
-      - lain/channel.py
-      - lain/energy.py
-      - lain/auction.py
+      - lain/__init__.py
       - lain/assigners.py
-      - lain/decisions.py
+      - lain/atomic.py
+      - lain/auction.py
+      - lain/channel.py
+      - lain/config.py
       - lain/decision_kernels.py
+      - lain/decisions.py
+      - lain/deps.py
+      - lain/energy.py
+      - lain/env.py
       - lain/experiments.py
+      - lain/marl/__init__.py
+      - lain/marl/acting.py
+      - lain/marl/actors.py
+      - lain/marl/buffer.py
+      - lain/marl/checkpoint.py
+      - lain/marl/critic.py
+      - lain/marl/fast.py
+      - lain/marl/flat.py
+      - lain/marl/happo.py
+      - lain/marl/policy.py
+      - lain/marl/tanh.py
+      - lain/marl/train.py
+      - lain/theme.py
+      - lain/world.py
     outs:
       - runs/train/${item.method}-${item.setting}-${item.seed}.ipynb
       - models/${item.method}/${item.setting}/${item.seed}:
@@ -141,16 +230,32 @@ stages:
     deps:
       - runs/resolved/variants/${item.variant}.json
       - notebooks/train.ipynb
-      - lain/marl
-      - lain/env.py
-      - lain/world.py
-      - lain/channel.py
-      - lain/energy.py
-      - lain/auction.py
+      - lain/__init__.py
       - lain/assigners.py
-      - lain/decisions.py
+      - lain/atomic.py
+      - lain/auction.py
+      - lain/channel.py
+      - lain/config.py
       - lain/decision_kernels.py
+      - lain/decisions.py
+      - lain/deps.py
+      - lain/energy.py
+      - lain/env.py
       - lain/experiments.py
+      - lain/marl/__init__.py
+      - lain/marl/acting.py
+      - lain/marl/actors.py
+      - lain/marl/buffer.py
+      - lain/marl/checkpoint.py
+      - lain/marl/critic.py
+      - lain/marl/fast.py
+      - lain/marl/flat.py
+      - lain/marl/happo.py
+      - lain/marl/policy.py
+      - lain/marl/tanh.py
+      - lain/marl/train.py
+      - lain/theme.py
+      - lain/world.py
     outs:
       - runs/train/fig4-${item.variant}.ipynb
       - models/fig4/${item.variant}:
@@ -171,16 +276,32 @@ stages:
     deps:
       - runs/resolved/derived.json
       - notebooks/train.ipynb
-      - lain/marl
-      - lain/env.py
-      - lain/world.py
-      - lain/channel.py
-      - lain/energy.py
-      - lain/auction.py
+      - lain/__init__.py
       - lain/assigners.py
-      - lain/decisions.py
+      - lain/atomic.py
+      - lain/auction.py
+      - lain/channel.py
+      - lain/config.py
       - lain/decision_kernels.py
+      - lain/decisions.py
+      - lain/deps.py
+      - lain/energy.py
+      - lain/env.py
       - lain/experiments.py
+      - lain/marl/__init__.py
+      - lain/marl/acting.py
+      - lain/marl/actors.py
+      - lain/marl/buffer.py
+      - lain/marl/checkpoint.py
+      - lain/marl/critic.py
+      - lain/marl/fast.py
+      - lain/marl/flat.py
+      - lain/marl/happo.py
+      - lain/marl/policy.py
+      - lain/marl/tanh.py
+      - lain/marl/train.py
+      - lain/theme.py
+      - lain/world.py
     outs:
       - runs/train/${item.method}-derived-${item.seed}.ipynb
       - models/${item.method}-derived/default/${item.seed}:
@@ -202,7 +323,37 @@ stages:
         - runs/resolved/sections/baselines.json
         - runs/resolved/sections/evaluation.json
         - notebooks/evaluate.ipynb
-        - lain
+        - lain/__init__.py
+        - lain/assigners.py
+        - lain/atomic.py
+        - lain/auction.py
+        - lain/baselines.py
+        - lain/bounds.py
+        - lain/channel.py
+        - lain/config.py
+        - lain/decision_kernels.py
+        - lain/decisions.py
+        - lain/deps.py
+        - lain/energy.py
+        - lain/env.py
+        - lain/evaluate.py
+        - lain/experiments.py
+        - lain/marl/__init__.py
+        - lain/marl/acting.py
+        - lain/marl/actors.py
+        - lain/marl/buffer.py
+        - lain/marl/checkpoint.py
+        - lain/marl/critic.py
+        - lain/marl/fast.py
+        - lain/marl/flat.py
+        - lain/marl/happo.py
+        - lain/marl/policy.py
+        - lain/marl/tanh.py
+        - lain/marl/train.py
+        - lain/methods.py
+        - lain/obs_rule.py
+        - lain/results.py
+        - lain/world.py
         - models/happo/${item.policy}
         - models/dhappo/${item.policy}
       outs:
@@ -221,7 +372,37 @@ stages:
       - runs/resolved/sections/evaluation.json
       - runs/resolved/sections/experiments.json
       - notebooks/evaluate_runs.ipynb
-      - lain
+      - lain/__init__.py
+      - lain/assigners.py
+      - lain/atomic.py
+      - lain/auction.py
+      - lain/baselines.py
+      - lain/bounds.py
+      - lain/channel.py
+      - lain/config.py
+      - lain/decision_kernels.py
+      - lain/decisions.py
+      - lain/deps.py
+      - lain/energy.py
+      - lain/env.py
+      - lain/evaluate.py
+      - lain/experiments.py
+      - lain/marl/__init__.py
+      - lain/marl/acting.py
+      - lain/marl/actors.py
+      - lain/marl/buffer.py
+      - lain/marl/checkpoint.py
+      - lain/marl/critic.py
+      - lain/marl/fast.py
+      - lain/marl/flat.py
+      - lain/marl/happo.py
+      - lain/marl/policy.py
+      - lain/marl/tanh.py
+      - lain/marl/train.py
+      - lain/methods.py
+      - lain/obs_rule.py
+      - lain/results.py
+      - lain/world.py
       - models/fig4
     outs:
       - runs/evaluate_fig4.ipynb
@@ -239,7 +420,37 @@ stages:
       - runs/resolved/sections/evaluation.json
       - runs/resolved/sections/experiments.json
       - notebooks/evaluate_runs.ipynb
-      - lain
+      - lain/__init__.py
+      - lain/assigners.py
+      - lain/atomic.py
+      - lain/auction.py
+      - lain/baselines.py
+      - lain/bounds.py
+      - lain/channel.py
+      - lain/config.py
+      - lain/decision_kernels.py
+      - lain/decisions.py
+      - lain/deps.py
+      - lain/energy.py
+      - lain/env.py
+      - lain/evaluate.py
+      - lain/experiments.py
+      - lain/marl/__init__.py
+      - lain/marl/acting.py
+      - lain/marl/actors.py
+      - lain/marl/buffer.py
+      - lain/marl/checkpoint.py
+      - lain/marl/critic.py
+      - lain/marl/fast.py
+      - lain/marl/flat.py
+      - lain/marl/happo.py
+      - lain/marl/policy.py
+      - lain/marl/tanh.py
+      - lain/marl/train.py
+      - lain/methods.py
+      - lain/obs_rule.py
+      - lain/results.py
+      - lain/world.py
       - models/happo-derived/default
       - models/dhappo-derived/default
     outs:
@@ -254,8 +465,39 @@ stages:
       - runs/resolved/sections/experiments.json
       - runs/resolved/sections/training.json
       - notebooks/fig4.ipynb
-      - lain/plots.py
+      - lain/__init__.py
+      - lain/assigners.py
+      - lain/atomic.py
+      - lain/auction.py
+      - lain/baselines.py
+      - lain/bounds.py
+      - lain/channel.py
+      - lain/config.py
+      - lain/decision_kernels.py
+      - lain/decisions.py
+      - lain/deps.py
+      - lain/energy.py
+      - lain/env.py
+      - lain/evaluate.py
       - lain/experiments.py
+      - lain/marl/__init__.py
+      - lain/marl/acting.py
+      - lain/marl/actors.py
+      - lain/marl/buffer.py
+      - lain/marl/checkpoint.py
+      - lain/marl/critic.py
+      - lain/marl/fast.py
+      - lain/marl/flat.py
+      - lain/marl/happo.py
+      - lain/marl/policy.py
+      - lain/marl/tanh.py
+      - lain/marl/train.py
+      - lain/methods.py
+      - lain/obs_rule.py
+      - lain/plots.py
+      - lain/results.py
+      - lain/theme.py
+      - lain/world.py
       - models/fig4
     outs:
       - runs/fig4.ipynb
@@ -273,8 +515,39 @@ stages:
       deps:
         - runs/resolved/sweeps/${item}.json
         - notebooks/${item}.ipynb
-        - lain/plots.py
+        - lain/__init__.py
+        - lain/assigners.py
+        - lain/atomic.py
+        - lain/auction.py
+        - lain/baselines.py
+        - lain/bounds.py
+        - lain/channel.py
+        - lain/config.py
+        - lain/decision_kernels.py
+        - lain/decisions.py
+        - lain/deps.py
+        - lain/energy.py
+        - lain/env.py
+        - lain/evaluate.py
         - lain/experiments.py
+        - lain/marl/__init__.py
+        - lain/marl/acting.py
+        - lain/marl/actors.py
+        - lain/marl/buffer.py
+        - lain/marl/checkpoint.py
+        - lain/marl/critic.py
+        - lain/marl/fast.py
+        - lain/marl/flat.py
+        - lain/marl/happo.py
+        - lain/marl/policy.py
+        - lain/marl/tanh.py
+        - lain/marl/train.py
+        - lain/methods.py
+        - lain/obs_rule.py
+        - lain/plots.py
+        - lain/results.py
+        - lain/theme.py
+        - lain/world.py
         - results/${item}
       outs:
         - runs/${item}.ipynb
@@ -295,11 +568,48 @@ stages:
       - runs/resolved/sections/experiments.json
       - runs/resolved/sections/evaluation.json
       - notebooks/report.ipynb
+      - lain/__init__.py
+      - lain/assigners.py
+      - lain/atomic.py
+      - lain/auction.py
+      - lain/baselines.py
+      - lain/bounds.py
+      - lain/channel.py
       - lain/claims.py
-      - lain/readme.py
+      - lain/config.py
+      - lain/decision_kernels.py
+      - lain/decisions.py
+      - lain/deps.py
+      - lain/energy.py
+      - lain/env.py
+      - lain/evaluate.py
       - lain/experiments.py
+      - lain/machine.py
+      - lain/marl/__init__.py
+      - lain/marl/acting.py
+      - lain/marl/actors.py
+      - lain/marl/buffer.py
+      - lain/marl/checkpoint.py
+      - lain/marl/critic.py
+      - lain/marl/fast.py
+      - lain/marl/flat.py
+      - lain/marl/happo.py
+      - lain/marl/policy.py
+      - lain/marl/tanh.py
+      - lain/marl/train.py
+      - lain/methods.py
+      - lain/obs_rule.py
       - lain/plots.py
-      - results
+      - lain/readme.py
+      - lain/results.py
+      - lain/runstatus.py
+      - lain/theme.py
+      - lain/world.py
+      - results/fig5
+      - results/fig6
+      - results/fig7
+      - results/fig4.csv
+      - results/derived.csv
       - models/happo
       - models/dhappo
       - models/fig4

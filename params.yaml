@@ -120,6 +120,17 @@ training:                     # HAPPO / D-HAPPO (model.md §10); HARL's HAPPO de
                               # per destination (upload at the share, slack, admissible, energy): a fixed
                               # rule on it (obs-rule) already scores what a learner scores; kept as the
                               # train_derived rows of the learners tables
+  input_scale: linear         # model.md §10: how the networks read the paper observation's positive raw
+                              # quantities: linear = as observed; log / soft_log = ln(1 + x / u) (u 1/100 of
+                              # each quantity's reference, or the reference). Chosen on the validation
+                              # episodes (docs/learners.md, "The observation's arithmetic"): both log scales
+                              # learned slower and to lower plateaus (-1.3 to -10 points at 2 MHz, -4 at 8 UAVs)
+  dest_inputs: row_task       # model.md §10: what the per-destination head reads besides the actor's
+                              # features: row = the destination's row; row_task = the row and the task's size
+                              # and time to deadline. Chosen on the validation episodes (docs/learners.md,
+                              # "The observation's arithmetic"): at the plateau +0.4 +- 0.2 points at 2 MHz,
+                              # +0.0 at 8 UAVs, +0.2 at 6 for HAPPO, +0.8 at 6 for D-HAPPO (its seeds within
+                              # 0.2 of each other); never lower
   credit: agent               # model.md §10: whose reward a decision is credited with. agent = each
                               # UAV's own, the paper's R_n (Eq. 38 of the task it decided), the critic
                               # one value head per UAV; team = the mean over the UAVs, one value (the
@@ -159,12 +170,12 @@ training:                     # HAPPO / D-HAPPO (model.md §10); HARL's HAPPO de
   gae_lambda: 0.95            # HARL default
   entropy_coef: 0.01          # HARL default; times the entropy of an agent's joint action (sum over its
                               # active task slots), as its log-prob is the sum over those slots
-  actor_lr: 1.0e-3            # chosen on the validation episodes, the same for both learners
-                              # (docs/learners.md, "Training settings" and "Credit, sample use and
-                              # budget"): from the paper observation HAPPO reached its plateau in about
-                              # half the env-steps of 5e-4 (Fig. 4b's best; Table II's 1e-4 is the
-                              # grid's low end). 2e-3 speeds HAPPO a little more with each UAV's own
-                              # credit but makes D-HAPPO's validation curves dip by up to 5 points
+  actor_lr: 1.0e-3            # D-HAPPO's (HAPPO's: by_method below); chosen on the validation episodes
+                              # (docs/learners.md, "Training settings", "Credit, sample use and budget" and
+                              # "The observation's arithmetic"): half the env-steps of 5e-4 to the plateau;
+                              # 5e-4 (Fig. 4b's best; Table II's 1e-4 is the grid's low end) -0.4 +- 3.0 at
+                              # D-HAPPO's plateau and slower; 2e-3 makes its validation curves dip by up
+                              # to 5 points
   critic_lr: 5.0e-4           # HARL default
   hidden: 128                 # model.md §10
   activation: tanh            # model.md §10
@@ -185,6 +196,15 @@ training:                     # HAPPO / D-HAPPO (model.md §10); HARL's HAPPO de
                               # columns, what Fig. 4 and the convergence claims read (0: none)
   torch_threads: 1            # torch.set_num_threads: the nets are small, 2 threads gain nothing on 2 cores
   device: cpu                 # cpu | cuda | auto (cuda without CUDA is an error; auto falls back to cpu)
+  by_method:                  # each learner's own settings over the ones above, chosen on the validation
+                              # episodes for that learner (docs/learners.md, "The observation's arithmetic")
+    happo: {actor_lr: 2.0e-3} # with the task in the head: +2.3 points at 4,500 env-steps at 8 UAVs, +7.3 at 2
+                              # MHz, +0.9 at 10,500 at 10 UAVs; the plateau +0.2 to +1.4 (ties). D-HAPPO's
+                              # validation curves dip with it (up to 5 points): it keeps 1e-3
+    dhappo: {credit: team}    # with the task in the head, at 6 UAVs: the plateau +0.7 +- 0.7 over its own
+                              # UAV's credit (+1.5 +- 1.0 over the earlier default), at 10,500 +0.8 +- 0.1.
+                              # Not measured at 8-10 UAVs, where HAPPO's team credit reached the same plateau
+                              # more slowly
 
 evaluation:
   seed: 1000                  # test episodes (Figs. 5-7) are drawn from this seed: the same for every method
@@ -258,12 +278,15 @@ profiles:                     # dotted overrides; `make repro PROFILE=smoke` sel
     sweeps.fig5.values: [2, 6]
     sweeps.fig6.values: [1.1]
     sweeps.fig7.values: [1.8e7]
-  default:                    # what `make repro` runs: ~1.5 h on 2 cores of the faster machine, ~2.5-3.5 h on the slower (estimated; docs/budgets.md)
-    # Fig. 4 without hidden 512 and 1024 (~10x and ~30x a default run's cost) and without the
-    # SELU and leaky-ReLU activations: Fig. 4's 12 runs x 3 seeds are already ~half of the
-    # pipeline's time (a D-HAPPO run on one setting: ~130 s on the faster machine). The paper profile runs them.
-    experiments.fig4_variants: [act_relu, act_sigmoid, lr_1e-4, lr_5e-4, lr_5e-3, hid_64, hid_256,
-                                lat_8, lat_16, lat_64, lat_128]
+  default:                    # what `make repro` runs: 2 h 6 min at JOBS=2 on the slower 2-core machine, with the 12 Fig. 4 stages before SELU and leaky ReLU (docs/budgets.md)
+    # Fig. 4a with all five of the paper's activations (tanh, the default run; ReLU, sigmoid,
+    # SELU, leaky ReLU): the paper finds tanh and ReLU best, and that is judged against each of
+    # the other three, not sigmoid alone. Each of the two stages costs what a default-sized
+    # Fig. 4 stage does (~500 s on the slower machine): ~+8 min of the pipeline at JOBS=2,
+    # estimated. Without hidden 512 and 1024 (~10x and ~30x a default run's cost): Fig. 4's
+    # runs are already ~half of the pipeline's time. The paper profile runs them.
+    experiments.fig4_variants: [act_relu, act_sigmoid, act_selu, act_leaky_relu, lr_1e-4, lr_5e-4,
+                                lr_5e-3, hid_64, hid_256, lat_8, lat_16, lat_64, lat_128]
   paper:                      # the paper's budget: 4M env-steps per run, 5 seeds (weeks on 2 cores)
     training.n_envs: 32
     training.total_env_steps: 4000000

@@ -29,6 +29,8 @@ fig4_variants:
 - default
 - act_relu
 - act_sigmoid
+- act_selu
+- act_leaky_relu
 - lr_1e-4
 - lr_5e-4
 - lr_5e-3

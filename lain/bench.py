@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import platform
 import statistics
 import sys
@@ -19,10 +18,11 @@ import time
 import numpy as np
 
 from lain.config import ConfigError, load_params, parse_overrides
+from lain.machine import describe
 
 
 def _machine() -> str:
-    return f"{platform.machine()}, {os.cpu_count()} cpu, python {platform.python_version()}"
+    return describe(f"python {platform.python_version()}")
 
 
 def _median_time(fn, repeats: int) -> float:
@@ -68,7 +68,8 @@ def bench_env(repeats: int = 3, slots: int = 100) -> dict:
         obs, _ = pz.reset(seed=0)
         spent = 0.0
         while pz.agents:
-            acts = {a: (rng.random((sc.k_pull, sc.n_dest)) * np.stack(obs[a]["action_mask"]))
+            acts = {a: (rng.random((sc.k_pull, sc.n_dest))
+                        * obs[a]["action_mask"].reshape(sc.k_pull, sc.n_dest))
                     .argmax(-1) for a in pz.agents}
             t = time.perf_counter()
             obs, *_ = pz.step(acts)

@@ -16,6 +16,8 @@ and assigner, the share of (slot, area) pairs with no UAV inside from slot `COVE
 and completion with LB-RBO's and with MU-SO's offloader, beside MU-SO itself.
 Overrides are dotted params keys (`scenario.k_pull=40`), so candidate scenarios can be tried
 without editing params.yaml.
+`compare_greedy` (in Python): the coordinated greedy and other methods, each beside the LP
+bound of its own episodes (the table of docs/calibration.md).
 """
 from __future__ import annotations
 
@@ -25,7 +27,7 @@ import sys
 
 import pandas as pd
 
-from lain.baselines import RandomMix, best_mix_p
+from lain.baselines import RandomMix, best_mix_p, naive_earliest_finish
 from lain.bounds import episode_bounds
 from lain.config import ConfigError, Params, load_params, parse_overrides, with_overrides
 from lain.env import BatchedEnv, run
@@ -119,6 +121,28 @@ def targets(t: pd.DataFrame) -> pd.DataFrame:
     ]
     return pd.DataFrame([{"target": n, "value": round(v, 4), "needs": need, "holds": v >= need}
                          for n, v, need in rows])
+
+
+# --- the coordinated greedy against its bound (docs/calibration.md) ---------------------------
+def compare_greedy(params=None, episodes: int = 8, seed: int = 1000, pull: str = "fifo",
+                   methods=("coord-greedy", "naive-earliest-finish", "vcg+lb-rbo", "lb-rbo",
+                            "all-local", "random")):
+    """Mean completion of coord-greedy, naive earliest-finish (vcg assigner) and other methods
+    of lain.baselines on the same episodes, each beside the mean bound of its own episodes."""
+    params = params or load_params()
+    rows = []
+    for name in methods:
+        assigner, off = (("vcg", naive_earliest_finish) if name == "naive-earliest-finish"
+                         else make_method(name, params, seed))
+        env = BatchedEnv(params.scenario, n_envs=episodes, seed=seed, assigner=assigner,
+                         ledger=True)
+        run(env, off)
+        b = episode_bounds(env, pull)
+        rows.append({"method": name, "completion_ratio": b.completion_ratio.mean(),
+                     "completion_sd": b.completion_ratio.std(),
+                     "bound_completion_ratio": b.bound_completion_ratio.mean(),
+                     "gap": b.gap.mean(), "episodes": episodes, "seed": seed})
+    return pd.DataFrame(rows)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -351,7 +351,7 @@ def _fig7_claims(f7: pd.DataFrame | None) -> list[Claim]:
 
 def sweep_claims(results: dict[str, pd.DataFrame]) -> list[Claim]:
     """The claims of Figs. 5-7 on the test episodes: results = {"fig5": ..., "fig6": ...,
-    "fig7": ...} (lain.experiments.sweep_results; a missing sweep reads "not comparable")."""
+    "fig7": ...} (lain.results.sweep_results; a missing sweep reads "not comparable")."""
     return (_fig5_claims(results.get("fig5")) + _fig6_claims(results.get("fig6"))
             + _fig7_claims(results.get("fig7")))
 
@@ -395,7 +395,7 @@ def common_target(groups: list[list[pd.DataFrame]], frac: float = 0.9) -> tuple[
 
 def _by_seed(curves: list[pd.DataFrame], reference: list[pd.DataFrame]):
     """Pairs (curve, reference curve) of the same training seed (curve.attrs["seed"], set by
-    lain.experiments; in list order where a curve has none)."""
+    lain.results; in list order where a curve has none)."""
     if all("seed" in c.attrs for c in [*curves, *reference]):
         ref = {r.attrs["seed"]: r for r in reference}
         return [(c, ref[c.attrs["seed"]]) for c in curves if c.attrs["seed"] in ref]
@@ -554,8 +554,8 @@ def curve_claims(curves: dict[str, list[pd.DataFrame]], panels: dict[str, list[s
                  fig4: pd.DataFrame | None = None) -> list[Claim]:
     """curves: group name -> curves over seeds ("happo", "dhappo", and Fig. 4's runs: "default"
     and the variant names); panels: Fig. 4 panel -> {run: the value it sets}
-    (lain.experiments.curve_groups); fig4: the runs on the test episodes
-    (lain.experiments.fig4_results)."""
+    (lain.results.curve_groups); fig4: the runs on the test episodes
+    (lain.results.fig4_results)."""
     return [_convergence(curves)] + fig4_claims(curves, panels, fig4)
 
 
@@ -607,6 +607,11 @@ def budget_check(groups: dict[tuple[str, str], list[pd.DataFrame]]) -> pd.DataFr
 # The yardsticks a learner is held to at each point: the better of these that the results hold.
 YARDSTICKS = ("lb-rbo", "random-mix", "obs-rule")
 REFERENCE = "coord-greedy"
+# obs-rule seeing its features without the upload cap, what the paper's observation cannot compute:
+# learner - obs-rule = (cap-blind - obs-rule: what the observation lacks) + (learner - cap-blind:
+# what learning has not reached). A column of the learners table, not a yardstick of `better`.
+CAP_BLIND = "cap-blind-rule"
+NOT_RUN = "-"                      # the cap-blind columns where the results predate the rule
 DIFFERENCES = (("dhappo - happo", "dhappo", "happo"), ("dhappo - better", "dhappo", None),
                ("happo - better", "happo", None))
 
@@ -633,24 +638,34 @@ def learners_table(results: dict[str, pd.DataFrame], metric: str = "completion_r
     95% interval over training seeds), and paired differences on the same test episodes (over
     training seeds; learner against learner seed by seed): D-HAPPO - HAPPO, and each learner
     minus the better of the yardsticks (YARDSTICKS, those present) at that point, each with
-    its verdict against 0 (`judge`). Completion in points."""
+    its verdict against 0 (`judge`); then the cap-blind rule (CAP_BLIND) beside obs-rule and
+    each learner minus it, the same way (NOT_RUN where the results do not hold it). Completion
+    in points."""
     rows = []
     for sweep, df in results.items():
         if df is None or not (df.method.isin(["dhappo", "happo"])).any():
             continue
-        shown = [m for m in (*YARDSTICKS, REFERENCE) if (df.method == m).any()]
+        shown = [m for m in (*YARDSTICKS, CAP_BLIND, REFERENCE)
+                 if m == CAP_BLIND or (df.method == m).any()]
         for x in sorted(df.x.unique()):
             row = {"sweep": sweep, "x": x}
             for m in ("dhappo", "happo"):
                 row[m] = POINTS.pm(level(_rows(df, m, x), metric))
             for m in shown:
                 mu = level(_rows(df, m, x), metric).mean
-                row[m] = f"{100 * mu:.1f}" if np.isfinite(mu) else "n/a"
+                row[m] = (f"{100 * mu:.1f}" if np.isfinite(mu)
+                          else NOT_RUN if m == CAP_BLIND else "n/a")
             better = better_yardstick(df, x, metric)
             for name, a, b in DIFFERENCES:
                 iv, verdict = point_difference(df, x, a, b or better, metric)
                 row[name] = POINTS.pm(iv, True)
                 row[f"{name}: verdict"] = verdict
+            run = not _rows(df, CAP_BLIND, x).empty
+            for a in ("dhappo", "happo"):
+                name = f"{a} - {CAP_BLIND}"
+                iv, verdict = point_difference(df, x, a, CAP_BLIND, metric)
+                row[name] = POINTS.pm(iv, True) if run else NOT_RUN
+                row[f"{name}: verdict"] = verdict if run else NOT_RUN
             row["better"] = better or "n/a"
             rows.append(row)
     return pd.DataFrame(rows)
@@ -660,7 +675,7 @@ def observation_table(results: dict[str, pd.DataFrame], derived: pd.DataFrame | 
                       metric: str = "completion_ratio") -> pd.DataFrame:
     """At the default setting, on the test episodes every method plays there: each learner as
     trained (the paper observation) and on the derived per-task features (`<name>-derived`,
-    lain.experiments.evaluate_derived), mean ± the 95% interval over training seeds; each
+    lain.results.evaluate_derived), mean ± the 95% interval over training seeds; each
     minus the better yardstick and minus obs-rule (paired on the episodes), and the paper
     observation minus the derived features, seed by seed; each difference with its verdict
     against 0. Empty without the default setting's results."""

@@ -14,6 +14,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 __all__ = ["ConfigError", "Params", "Scenario", "Training", "load_params", "parse_params",
+           "learner_params",
            "with_overrides", "ASSIGNERS"]
 
 ASSIGNERS = ("vcg", "paper-greedy", "nearest", "gm-sp", "mu-so", "lb-rbo")
@@ -247,10 +248,43 @@ class Training(Strict):
     # distances, queues, CPU speeds, the task); derived = what the env's completion and
     # admission formulas say each destination would give (upload at the share, slack, ...).
     observation: Literal["paper", "derived"] = "derived"
+    # How the actors and the critic read the paper observation's positive raw quantities
+    # (model.md §10; lain.decisions.log_columns): linear = as observed; log, soft_log = ln(1 + x
+    # / unit) (unit 1/100 of the quantity's reference, or the reference), so that ratios and
+    # products of them are sums. The observation itself is unchanged.
+    input_scale: Literal["linear", "log", "soft_log"] = "linear"
+    # What the per-destination head scores a destination from besides the actor's features
+    # (lain.marl.actors.DestHead): row = its row of the observation; row_task = that row and
+    # the task's size and time to deadline.
+    dest_inputs: Literal["row", "row_task"] = "row"
     checkpoint_every_updates: int = Field(ge=1)
     eval_every_updates: int = Field(default=0, ge=0)   # validation curve every N updates; 0: none
     torch_threads: int = Field(ge=1)
     device: Literal["cpu", "cuda", "auto"]
+    # Each learner's own settings over the ones above, e.g. {dhappo: {credit: team}}: what was
+    # chosen on the validation episodes for that learner (learner_params applies them).
+    by_method: dict[Literal["happo", "dhappo"], dict[str, Any]] = Field(default_factory=dict)
+
+    @model_validator(mode="after")
+    def _by_method_keys(self) -> "Training":
+        allowed = sorted(k for k in type(self).model_fields if k != "by_method")
+        for method, own in self.by_method.items():
+            unknown = sorted(set(own) - set(allowed))
+            if unknown:
+                raise ValueError(f"by_method.{method}: unknown {unknown}; allowed: {allowed}")
+            try:
+                type(self).model_validate({**self.model_dump(), **own, "by_method": {}})
+            except ValidationError as exc:
+                e = exc.errors()[0]
+                where = ".".join(str(x) for x in e["loc"])
+                raise ValueError(f"by_method.{method}.{where}: {e['msg']}") from None
+        return self
+
+    def for_method(self, method: str) -> "Training":
+        """These settings as `method` trains with them: its by_method entries applied (and
+        by_method emptied, so that what a run records is what it used)."""
+        own = self.by_method.get(method, {})
+        return type(self).model_validate({**self.model_dump(), **own, "by_method": {}})
 
 
 class Evaluation(Strict):
@@ -409,11 +443,27 @@ def _apply_dotted(raw: dict[str, Any], overrides: Mapping[str, Any]) -> dict[str
     return out
 
 
+def learner_params(params: Params, method: str) -> Params:
+    """`params` with training as `method` trains (Training.for_method)."""
+    if not params.training.by_method:
+        return params
+    return params.model_copy(update={"training": params.training.for_method(method)})
+
+
 def with_overrides(params: Params, overrides: Mapping[str, Any] | None = None) -> Params:
-    """A copy of `params` with dotted-key overrides, e.g. {"scenario.n_uavs": 4}; validated."""
+    """A copy of `params` with dotted-key overrides, e.g. {"scenario.n_uavs": 4}; validated.
+    A training key set here wins over a learner's own setting of it (training.by_method): the
+    override is what the caller asked every learner to train with."""
     if not overrides:
         return params
-    return parse_params(_apply_dotted(params.model_dump(mode="python"), overrides))
+    raw = _apply_dotted(params.model_dump(mode="python"), overrides)
+    keys = {k.split(".", 1)[1] for k in overrides
+            if k.startswith("training.") and not k.startswith("training.by_method")}
+    by = raw.get("training", {}).get("by_method") if isinstance(raw.get("training"), dict) else None
+    for own in (by or {}).values():
+        for key in keys & set(own or {}):
+            del own[key]
+    return parse_params(raw)
 
 
 def parse_overrides(items: list[str] | tuple[str, ...]) -> dict[str, Any]:

@@ -144,17 +144,20 @@ def admit(j, choices, active, bits, dl, node, remote, rate, hz, work, n_up, cap,
 
 @njit(**EXACT)
 def _slot_rule(J, active, bits, dl, node, remote, rate, hz, kappa, avail, work, n_up, cap,
-               kind, sc, weights, obs, allowed, slot_actions):
+               cap_blind, kind, sc, weights, obs, allowed, slot_actions):
     """Every sub-step of one slot decided by a linear rule on the derived observation: per
     task the allowed destination with the highest sum_f row[f] w[e, f] (summed in feature
-    order, in float64; ties to the lowest index), then the admission."""
+    order, in float64; ties to the lowest index), then the admission. cap_blind: the rule
+    sees `admissible` without the upload cap (an infinite cap: `n_new <= inf` always holds),
+    the admission still applies it."""
     E, U, D = rate.shape
     F = kind.shape[2] + 7
     choices = np.zeros((E, U), np.int64)
     empty = np.zeros((E, U, D))
+    seen_cap = np.full(cap.shape, np.inf) if cap_blind else cap
     for j in range(J):
         observe(j, False, active, bits, dl, node, remote, rate, hz, kappa, avail, work, n_up,
-                 cap, kind, empty, empty, np.zeros((E, U, 2)), np.zeros((E, U)),
+                 seen_cap, kind, empty, empty, np.zeros((E, U, 2)), np.zeros((E, U)),
                  np.zeros((E, U)), sc, obs, allowed)
         for e in range(E):
             for u in range(U):
@@ -177,13 +180,14 @@ def _slot_rule(J, active, bits, dl, node, remote, rate, hz, kappa, avail, work, 
 def decide_slot_rule(d: SlotDecisions, weights: np.ndarray) -> np.ndarray:
     """The slot's actions (E, U, k_pull) under a linear rule on the derived observation,
     weights (E, len(DEST_FEATURES)) per env: what lain.obs_rule.ObsRule.choose decides in
-    lain.decisions.decide_slot, compiled."""
+    lain.decisions.decide_slot on the observation of `d` (cap-blind where d.cap_blind),
+    compiled."""
     v, E, U, D, K = d.view, d.E, d.U, d.D, d.K
     obs = np.empty((E, U, layout_of("derived", D, U)["agent"].stop), np.float32)
     allowed = np.empty((E, U, D), bool)
     slot = np.zeros((E, U, K), np.int64)
     _slot_rule(d.n_substeps, v.active, v.bits, v.deadline_s, np.ascontiguousarray(d.node[0]),
                np.ascontiguousarray(d.remote[0]), d.rate, d.hz, d.kappa, v.avail, d.work,
-               d.n_up, d.cap, d.kind, scalars(d), np.ascontiguousarray(weights, np.float64),
-               obs, allowed, slot)
+               d.n_up, d.cap, d.cap_blind, d.kind, scalars(d),
+               np.ascontiguousarray(weights, np.float64), obs, allowed, slot)
     return slot

@@ -34,7 +34,7 @@ from lain.env import RATE_REF, SIZE_REF, BatchedEnv, _layout
 
 __all__ = ["DEST_FEATURES", "PAPER_DEST_FEATURES", "OBSERVATIONS", "decision_layout",
            "paper_layout", "paper_state_layout", "layout_of", "decision_dims", "SlotDecisions",
-           "decide_slot"]
+           "decide_slot", "INPUT_SCALES", "LOG_UNITS", "log_columns", "state_log_columns"]
 
 # Per destination: usable; upload time at the share it would get, queue wait, compute time
 # (all / tau); slack left at that completion / tau; would be admitted now; energy (J); the
@@ -50,6 +50,22 @@ PAPER_DEST_FEATURES = ("usable", "rate", "distance", "queue", "uploads", "cpu",
                        "is_local", "is_uav", "is_tbs", "is_abs")
 CPU_REF = 1.0e9      # CPU speeds read in GHz (2, 3 and 4 in the default scenario)
 OBSERVATIONS = ("derived", "paper")
+# How a network reads the paper observation's positive raw quantities (training.input_scale):
+# as observed, or each x as ln(1 + x / unit) / ln(1 + 1 / unit) (lain.marl.actors.LogScale).
+# Over the observed range (x >> unit) that is ln x up to a constant and a common factor, so a
+# ratio or product of them (an upload time size / rate, a compute time size / CPU speed) is a
+# sum a linear layer forms; 0 stays 0 and the reference 1 stays 1. The quantities and their information
+# are the observation's: only the scale they are read on changes. The unit is LOG_UNIT of each
+# quantity's own reference (rates / RATE_REF, sizes / SIZE_REF, ...), for the uploads admitted
+# (/ k_pull) 1 / k_pull, so that they read as ln(1 + n), the upload count the task would share.
+# 'log' takes unit 1/100 (logarithmic over the whole observed range); 'soft_log' unit 1 (about
+# linear below the reference, logarithmic above it: it compresses only the long tails, e.g. of
+# queues).
+INPUT_SCALES = ("linear", "log", "soft_log")
+LOG_UNITS = {"log": 0.01, "soft_log": 1.0}
+# Per destination row, and in the task block, the positive raw quantities read on a log scale.
+_LOG_DEST = ("rate", "distance", "queue", "uploads", "cpu")
+_LOG_TASK = (1, 2)                    # size, time to deadline (0 is the present flag)
 
 
 def decision_layout(n_dest: int, n_agents: int) -> dict[str, slice]:
@@ -84,6 +100,38 @@ def paper_state_layout(n_nodes: int, n_dest: int, n_agents: int) -> dict[str, sl
                     ("time", 1)])
 
 
+def log_columns(n_dest: int, n_agents: int, k_pull: int, unit: float = LOG_UNITS["log"]
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """(columns, units) of `paper_layout` read on a log scale (training.input_scale 'log'): every
+    destination's rate, distance, queue, uploads and CPU speed, the task's size and time to
+    deadline. Unit: `unit` (LOG_UNITS), the uploads' 1 / k_pull."""
+    L, F = paper_layout(n_dest, n_agents), len(PAPER_DEST_FEATURES)
+    cols, units = [], []
+    for d in range(n_dest):
+        for f in _LOG_DEST:
+            cols.append(L["dest"].start + d * F + PAPER_DEST_FEATURES.index(f))
+            units.append(1.0 / k_pull if f == "uploads" else unit)
+    for i in _LOG_TASK:
+        cols.append(L["task"].start + i)
+        units.append(unit)
+    return np.array(cols, np.int64), np.array(units, np.float32)
+
+
+def state_log_columns(n_nodes: int, n_dest: int, n_agents: int, k_pull: int,
+                      unit: float = LOG_UNITS["log"]) -> tuple[np.ndarray, np.ndarray]:
+    """(columns, units) of `paper_state_layout` read on a log scale: every node's queue, uploads
+    and CPU speed, every link's rate and distance, every UAV's task size and time to deadline
+    (the same quantities and units as `log_columns`)."""
+    L = paper_state_layout(n_nodes, n_dest, n_agents)
+    cols = [np.arange(L[k].start, L[k].stop) for k in ("node_queue", "node_uploads", "node_cpu")]
+    units = [np.full(n_nodes, u) for u in (unit, 1.0 / k_pull, unit)]
+    links = L["links"].start + np.arange(n_agents * n_dest)[:, None] * 3 + np.array([1, 2])
+    uavs = L["uavs"].start + np.arange(n_agents)[:, None] * 7 + np.array(_LOG_TASK)
+    cols += [links.ravel(), uavs.ravel()]
+    units += [np.full(links.size, unit), np.full(uavs.size, unit)]
+    return np.concatenate(cols).astype(np.int64), np.concatenate(units).astype(np.float32)
+
+
 def layout_of(observation: str, n_dest: int, n_agents: int) -> dict[str, slice]:
     """The layout of `observation` ('derived' | 'paper')."""
     if observation not in OBSERVATIONS:
@@ -103,13 +151,19 @@ def decision_dims(env: BatchedEnv, observation: str = "derived") -> tuple[int, i
 
 class SlotDecisions:
     """The admission state of one slot of a BatchedEnv while its tasks are decided sub-step by
-    sub-step. Made right after the env pulled (at a Step), before env.step."""
+    sub-step. Made right after the env pulled (at a Step), before env.step.
 
-    def __init__(self, env: BatchedEnv):
+    cap_blind: the derived observation's `admissible` leaves out the upload cap (whether one
+    more upload would make one admitted earlier at the node miss its deadline), the one
+    admission input the paper's observation does not hold (the cap-blind rule, lain.obs_rule).
+    Only what `observe` shows changes: `admit` applies the cap either way, as the env does."""
+
+    def __init__(self, env: BatchedEnv, cap_blind: bool = False):
         v = env.slot_view()
         sc, w = env.scenario, env.world
         E, U, K, D = env.n_envs, env.n_agents, env.k_pull, env.n_dest
         self.env, self.view = env, v
+        self.cap_blind = bool(cap_blind)
         self.tau, self.t0 = sc.slot_s, v.now_s
         self.node = np.broadcast_to(w.dest_node, (E, U, D))               # (E, U, D)
         self.remote = self.node != np.arange(U)[None, :, None]
@@ -147,7 +201,8 @@ class SlotDecisions:
     def _candidates(self, j: int):
         """For task slot j of every (env, UAV), per destination: the task's bits and deadline,
         the queue W, compute time s, full-band upload time u, uploads n_new counting it,
-        completion t_cp = t0 + W + s + n_new u as the env computes it, and admissibility."""
+        completion t_cp = t0 + W + s + n_new u as the env computes it, and admissibility
+        (without the upload cap if cap_blind)."""
         v = self.view
         bits = v.bits[:, :, j, None]                                       # (E, U, 1)
         dl = v.deadline_s[:, :, j, None]
@@ -156,7 +211,10 @@ class SlotDecisions:
         up = np.where(self.remote, bits / self.rate, 0.0)
         n_new = n_up + self.remote
         tcp = ((work + serve) + self.t0) + n_new * up
-        ok = (tcp <= dl) & (n_new <= cap) & v.avail
+        if self.cap_blind:
+            ok = (tcp <= dl) & v.avail
+        else:
+            ok = (tcp <= dl) & (n_new <= cap) & v.avail
         return bits, dl, work, serve, up, n_new, tcp, ok
 
     def observe(self, j: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

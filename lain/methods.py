@@ -6,6 +6,8 @@ timescale) and an offloader factory `(params, seed) -> offloader`, an offloader 
 `(env, step) -> actions (n_envs, n_uavs, k_pull)` (the small timescale). Learned methods have
 no factory: their offloader comes from a checkpoint (lain.marl.load_policy). Adding a method to
 Figs. 5-7 is one `register(Method(..., in_figures=True))`; its label and style come with it.
+`at_points=True` has a method evaluated at every point of Figs. 5-7 (results/, the claims'
+tables) without a line in the figures.
 
 Kinds: "baseline" (the paper's comparisons), "learned" (HAPPO, D-HAPPO, and both on the
 derived features: `<name>-derived`, their checkpoints under models/<name>-derived), "reference" (not a
@@ -23,7 +25,8 @@ from lain.config import Params
 if TYPE_CHECKING:
     from lain.baselines import Offloader
 
-__all__ = ["Method", "METHODS", "register", "get", "make_method", "names", "figure_methods"]
+__all__ = ["Method", "METHODS", "register", "get", "make_method", "names", "figure_methods",
+           "point_methods"]
 
 
 @dataclass(frozen=True)
@@ -37,6 +40,7 @@ class Method:
     assigner: str = "vcg"          # a name of lain.assigners.ASSIGNERS
     offloader: Optional[Callable[[Params, int], Offloader]] = None   # None: from a checkpoint
     in_figures: bool = False       # drawn in Figs. 5-7 (in registration order)
+    at_points: bool = False        # evaluated at every point of Figs. 5-7 though not drawn
 
     @property
     def needs_checkpoint(self) -> bool:
@@ -77,6 +81,12 @@ def figure_methods() -> list[str]:
     return [n for n, m in METHODS.items() if m.in_figures]
 
 
+def point_methods() -> list[str]:
+    """What the evaluate stages run at every point of Figs. 5-7: the figures' methods and those
+    evaluated beside them (at_points), in registration order."""
+    return [n for n, m in METHODS.items() if m.in_figures or m.at_points]
+
+
 def make_method(name: str, params: Params, seed: int = 0) -> tuple[str, Offloader | None]:
     """(assigner name, offloader) of a registered method; learned methods give offloader None
     (load theirs with lain.marl.load_policy)."""
@@ -115,6 +125,11 @@ def _obs_rule(params: Params, seed: int) -> Offloader:
     return ObsRule(best_obs_rule(params)[0])
 
 
+def _cap_blind_rule(params: Params, seed: int) -> Offloader:
+    from lain.obs_rule import ObsRule, best_obs_rule
+    return ObsRule(best_obs_rule(params, cap_blind=True)[0], cap_blind=True)
+
+
 # --- the built-in methods ---------------------------------------------------------------------
 for _m in (
     Method("dhappo", "learned", "D-HAPPO (proposed)", "tab:red", "o", "-", in_figures=True),
@@ -139,6 +154,11 @@ for _m in (
     # weights chosen on the validation episodes of the setting (lain.obs_rule, model.md §11).
     Method("obs-rule", "sanity", "best fixed rule on the derived features (yardstick)",
            "darkslategray", None, ":", "vcg", _obs_rule, in_figures=True),
+    # obs-rule seeing its features without the upload cap, what the paper's observation cannot
+    # compute (lain.obs_rule, model.md §11): a column of the learners table, not a figure line.
+    Method("cap-blind-rule", "sanity",
+           "cap-blind fixed rule (yardstick: the derived features without the upload cap)",
+           "cadetblue", None, ":", "vcg", _cap_blind_rule, at_points=True),
     Method("vcg+lb-rbo", "baseline", "VCG + LB-RBO offloading", "tab:olive", "P", "-", "vcg",
            _fixed("lb_rbo_offloader")),
     Method("all-local", "sanity", "all local", "tab:cyan", "1", "-", "vcg",

@@ -10,6 +10,14 @@ linear score `features @ w` (ties: the lowest destination index). Its weights ar
 small search on the validation episodes (`best_obs_rule`), never on the test episodes, as
 random-mix's p is (lain.baselines.best_mix_p). What a learner gains over it is what it learned
 beyond a lookup over its own input.
+
+`cap-blind-rule` is the same rule seeing the same features but one term: its `admissible` leaves
+out the upload cap (whether one more upload to the node would make one admitted there earlier in
+the slot miss its deadline; `SlotDecisions(env, cap_blind=True)`). Every other term of the
+features (size, rate, CPU speed, queue W, uploads admitted, deadline) can be computed from the
+paper's observation, the cap cannot; so this rule, its own weights searched the same way
+(`best_obs_rule(params, cap_blind=True)`), is what a fixed rule does with what the paper's
+observation holds. The env's admission still applies the cap: only what the rule sees is blind.
 """
 from __future__ import annotations
 
@@ -63,14 +71,16 @@ class ObsRule:
 
     `weights`: one vector over DEST_FEATURES (F,), or C candidates (C, F) scored side by side
     in one batch: with E envs, env e plays candidate e // (E // C) (a batch built with
-    `episode_ids=np.tile(np.arange(n), C)` gives each candidate the same n episodes)."""
+    `episode_ids=np.tile(np.arange(n), C)` gives each candidate the same n episodes).
+    cap_blind: the rule sees `admissible` without the upload cap (the cap-blind rule)."""
 
-    def __init__(self, weights):
+    def __init__(self, weights, cap_blind: bool = False):
         w = np.asarray(weights, np.float64)
         if w.shape[-1:] != (F,) or w.ndim not in (1, 2):
             raise ValueError(f"obs-rule weights: must be ({F},) or (C, {F}) over "
                              f"{DEST_FEATURES}, got shape {w.shape}")
         self.weights = w
+        self.cap_blind = bool(cap_blind)
 
     def per_env(self, n_envs: int) -> np.ndarray:
         """(n_envs, F): each env's weight vector."""
@@ -82,7 +92,8 @@ class ObsRule:
 
     def choose(self, j, obs, allowed, active, decisions=None) -> np.ndarray:
         """One sub-step's destinations (E, U) from its observation (lain.decisions): the
-        reference of the compiled rule the offloader plays (lain.decision_kernels.decide_slot_rule)."""
+        reference of the compiled rule the offloader plays (lain.decision_kernels.decide_slot_rule):
+        `decide_slot(SlotDecisions(env, cap_blind=self.cap_blind), self.choose)`."""
         E, U, D = allowed.shape
         rows = obs[..., decision_layout(D, U)["dest"]].reshape(E, U, D, F).astype(np.float64)
         w = self.per_env(E)[:, None, None, :]
@@ -95,24 +106,27 @@ class ObsRule:
         return np.where(active, score.argmax(axis=-1), 0)
 
     def __call__(self, env: BatchedEnv, step: Step) -> np.ndarray:
-        d = SlotDecisions(env)
+        d = SlotDecisions(env, cap_blind=self.cap_blind)
         return decide_slot_rule(d, self.per_env(d.E))
 
 
-def score_candidates(params: Params, weights, episodes: int, seed: int) -> np.ndarray:
+def score_candidates(params: Params, weights, episodes: int, seed: int,
+                     cap_blind: bool = False) -> np.ndarray:
     """Mean completion ratio (C,) of C weight vectors (C, F), each on the same `episodes`
-    episodes of `seed`, all in one batch (vcg assignment, as the method)."""
+    episodes of `seed`, all in one batch (vcg assignment, as the method); cap_blind: the
+    cap-blind rule's."""
     w = np.atleast_2d(weights)
     env = BatchedEnv(params.scenario, n_envs=len(w) * episodes, seed=seed, assigner="vcg",
                      episode_ids=np.tile(np.arange(episodes), len(w)))
-    m = run(env, ObsRule(w)).sort_values("env")
+    m = run(env, ObsRule(w, cap_blind)).sort_values("env")
     return m.completion_ratio.to_numpy().reshape(len(w), episodes).mean(axis=1)
 
 
-_CACHE: dict[tuple[str, int], tuple[np.ndarray, pd.DataFrame]] = {}
+_CACHE: dict[tuple[str, int, bool], tuple[np.ndarray, pd.DataFrame]] = {}
 
 
-def best_obs_rule(params: Params, episodes: int | None = None) -> tuple[np.ndarray, pd.DataFrame]:
+def best_obs_rule(params: Params, episodes: int | None = None, cap_blind: bool = False
+                  ) -> tuple[np.ndarray, pd.DataFrame]:
     """obs-rule's weights for the setting of `params`: the candidate with the highest mean
     completion ratio (the figures' headline metric) on the validation episodes
     (`evaluation.validation_seed`, `evaluation.episodes`), never the test seed.
@@ -123,22 +137,24 @@ def best_obs_rule(params: Params, episodes: int | None = None) -> tuple[np.ndarr
     all of a round's candidates in one batch; the best replaces the incumbent only if it
     completes strictly more, else the step halves. The result is at least every hand rule on
     these episodes. Returns (weights (F,), unit norm; one row per candidate scored: its stage,
-    completion ratio and weights). Cached per (params, episodes) in-process, so evaluating the
-    method at a setting searches once."""
+    completion ratio and weights). Cached per (params, episodes, cap_blind) in-process, so
+    evaluating the method at a setting searches once. cap_blind: the cap-blind rule's weights,
+    searched the same way with the rule seeing `admissible` without the upload cap."""
     ev, cfg = params.evaluation, params.baselines.obs_rule
     n = int(episodes or ev.episodes)
-    key = (params.model_dump_json(), n)
+    key = (params.model_dump_json(), n, bool(cap_blind))
     if key not in _CACHE:
-        _CACHE[key] = _search(params, n, ev.validation_seed, cfg)
+        _CACHE[key] = _search(params, n, ev.validation_seed, cfg, bool(cap_blind))
     w, table = _CACHE[key]
     return w.copy(), table.copy()
 
 
-def _search(params: Params, n: int, seed: int, cfg) -> tuple[np.ndarray, pd.DataFrame]:
+def _search(params: Params, n: int, seed: int, cfg, cap_blind: bool = False
+            ) -> tuple[np.ndarray, pd.DataFrame]:
     rows: list[dict] = []
 
     def score(stage: int, names: list[str], cands: np.ndarray) -> np.ndarray:
-        s = score_candidates(params, cands, n, seed)
+        s = score_candidates(params, cands, n, seed, cap_blind)
         rows.extend({"stage": stage, "candidate": c, "completion_ratio": x,
                      **dict(zip(DEST_FEATURES, w))} for c, x, w in zip(names, s, cands))
         return s

@@ -3,7 +3,7 @@
 No backend is chosen here: Jupyter and papermill kernels use the inline backend (figures left
 open at the end of a cell are shown once, then closed), and a plain script keeps matplotlib's
 own choice (Agg where there is no display). `save` writes the files (atomically) and leaves the
-figure open.
+figure open. `setup` (every figure's theme) lives in lain.theme, which needs no method registry.
 """
 from __future__ import annotations
 
@@ -16,6 +16,7 @@ from matplotlib.ticker import FuncFormatter
 
 from lain.atomic import save_figure
 from lain.experiments import CURVE_Y
+from lain.theme import setup  # noqa: F401  (plots.setup(): every figure's theme)
 
 METRICS = {
     "energy_efficiency_bit_per_j": "Energy efficiency (kbit/J)",
@@ -34,14 +35,6 @@ def style(method: str) -> tuple:
     from lain.methods import METHODS
     m = METHODS.get(method)
     return m.style if m is not None else ("gray", ".", method, "-")
-
-
-def setup() -> None:
-    # Imported here: the processes that only compute with this module (lain.claims' intervals)
-    # do not pay seaborn's import.
-    import seaborn as sns
-    sns.set_theme(style="whitegrid", context="paper")
-    plt.rcParams.update({"svg.hashsalt": "lain", "figure.dpi": 100, "savefig.dpi": 150})
 
 
 def mean_ci(values: np.ndarray) -> tuple[float, float]:
@@ -213,7 +206,7 @@ def paired_band(curves: list[pd.DataFrame], reference: list[pd.DataFrame], x: st
     """Mean and 95% band over seeds of `curves` minus `reference`, paired by seed (the i-th
     curve of each: same seed, so the same training episodes and validation episodes), on a
     common grid of `x`. Empty if there is no pair."""
-    if all("seed" in c.attrs for c in [*curves, *reference]):     # lain.experiments sets it
+    if all("seed" in c.attrs for c in [*curves, *reference]):     # lain.results sets it
         ref = {r.attrs["seed"]: r for r in reference}
         pairs = [(c, ref[c.attrs["seed"]]) for c in curves if c.attrs["seed"] in ref]
     else:

@@ -113,11 +113,26 @@ def _across_points(diffs: pd.DataFrame) -> str:
             + "; ".join(parts) + ".")
 
 
+# A cell with no meaning in its row (a learner as trained has no "paper - derived"): printed as
+# MISSING, not as pandas' `nan`.
+MISSING = "-"
+
+
+def _cell(c) -> str:
+    return MISSING if c is None or (isinstance(c, float) and c != c) else str(c)
+
+
+def pipe_table(df: pd.DataFrame, **kw) -> str:
+    """df.to_markdown(index=False, **kw), each missing cell (NaN, None) printed as MISSING."""
+    return df.astype(object).where(df.notna(), None).to_markdown(index=False, missingval=MISSING,
+                                                                 **kw)
+
+
 def markdown_table(df: pd.DataFrame) -> str:
     """A pipe table without the padding to_markdown adds (the README's claims table: its reason
-    column would otherwise pad every row to the longest reason)."""
+    column would otherwise pad every row to the longest reason); missing cells as MISSING."""
     def row(cells) -> str:
-        return "| " + " | ".join(str(c).replace("|", "\\|").replace("\n", " ")
+        return "| " + " | ".join(_cell(c).replace("|", "\\|").replace("\n", " ")
                                  for c in cells) + " |"
     return "\n".join([row(df.columns), "|" + "---|" * len(df.columns),
                       *(row(r) for r in df.itertuples(index=False))])
@@ -173,7 +188,7 @@ def claims_markdown(profile: str, table: pd.DataFrame, flat: pd.DataFrame,
     the learners under either observation at the default setting."""
     yardsticks = ", ".join(label(m) for m in cl.YARDSTICKS)
     return (
-        f"Profile `{profile}`.\n\n" + table.to_markdown(index=False) + "\n\n"
+        f"Profile `{profile}`.\n\n" + pipe_table(table) + "\n\n"
         "How a verdict is read: every comparison is a paired difference with its 95% interval "
         "over training seeds; confirmed when the interval lies past the claimed margin in the "
         "claimed direction, tie when it covers the margin, not confirmed when it lies short of "
@@ -187,27 +202,33 @@ def claims_markdown(profile: str, table: pd.DataFrame, flat: pd.DataFrame,
         "validated updates the seed-mean reward on the validation episodes moves by `move`; "
         "flattened if |move| < `band_95`, the curve's 95% band over seeds (as drawn, averaged "
         "over the last fifth). `mean_band_95`, the 95% interval of the last-fifth mean over "
-        "seeds, is the stricter yardstick.\n\n" + flat.to_markdown(index=False, floatfmt=".1f")
+        "seeds, is the stricter yardstick.\n\n" + pipe_table(flat, floatfmt=".1f")
         + "\n\n"
         "The learners at every point of Figs. 5-7 (completion, % of tasks, test episodes): mean, "
         "and for a learner ± the 95% interval over training seeds; paired differences on the "
         "same episodes over training seeds (learner against learner seed by seed), in points, "
         "each with its verdict against 0; `better` is the better of the yardsticks run "
-        f"({yardsticks}) at that point.\n\n" + learners.to_markdown(index=False) + "\n"
+        f"({yardsticks}) at that point. `{cl.CAP_BLIND}` is obs-rule seeing its features "
+        "without the upload cap (whether one more upload to a node would make one admitted "
+        "there earlier in the slot late), the one admission input the paper's observation does "
+        "not hold, its weights "
+        "searched the same way: obs-rule minus it is what that observation lacks, a learner "
+        f"minus it what learning has not reached (`{cl.NOT_RUN}`: not in these results).\n\n"
+        + pipe_table(learners) + "\n"
         + ("" if observations is None or observations.empty else
            "\nWhat each observation gives, at the default setting (test episodes): the learners as "
            "trained (the paper observation: raw rates, distances, queues, CPU speeds, the task) "
            "and trained the same way on the derived per-task features (`-derived`: the upload "
            "at the share, slack, admissibility, energy per destination, what obs-rule reads); "
            "completion in points, paired differences over training seeds, each with its verdict "
-           "against 0.\n\n" + observations.to_markdown(index=False) + "\n"))
+           "against 0.\n\n" + pipe_table(observations) + "\n"))
 
 
 def build(params: Params, profile: str, results_dir: str | Path = "results",
           models_dir: str | Path = "models") -> Report:
     """Everything the report stage writes, from results/ and the curves in models/."""
-    from lain.experiments import (curve_groups, derived_results, fig4_results, policy_curves,
-                                  sweep_results)
+    from lain.results import (curve_groups, derived_results, fig4_results, policy_curves,
+                              sweep_results)
     results = {s: sweep_results(params, s, results_dir) for s in params.sweeps}
     curves, panels = curve_groups(params, models_dir)
     table = cl.claims_table(cl.sweep_claims(results)

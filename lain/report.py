@@ -4,12 +4,13 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from lain.config import Params
+from lain.config import Params, learner_params
 
 
 def table2(params: Params) -> pd.DataFrame:
     """Table II of the paper beside the values this run uses (from params.yaml)."""
-    sc, tr = params.scenario, params.training
+    # D-HAPPO's own settings (training.by_method): Table II lists the proposed method's
+    sc, tr = params.scenario, learner_params(params, "dhappo").training
     t = sc.task
     d_range = (t.size_mean_mbit * (1 - t.size_rel_halfwidth),
                t.size_mean_mbit * (1 + t.size_rel_halfwidth))

@@ -14,13 +14,12 @@ Two pieces, both read by `python -m lain.readme`, which writes the README's stat
 from __future__ import annotations
 
 import json
-import os
-import platform
 import subprocess
 import sys
 from datetime import datetime, timezone
 from pathlib import Path
 
+from lain import machine
 from lain.atomic import write_text
 
 __all__ = ["RECORD", "record_stage", "read_record", "dvc_status", "stale_stages",
@@ -39,16 +38,6 @@ def _git(root: Path, *args: str) -> str | None:
     except (OSError, subprocess.SubprocessError):
         return None
     return out.stdout.strip() if out.returncode == 0 else None
-
-
-def _cpu() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 def _profile(root: Path) -> str | None:
@@ -82,8 +71,8 @@ def record_stage(root: str | Path, started: datetime, wall_s: float, stage: str,
     began = started.astimezone(timezone.utc).isoformat(timespec="seconds")
     sitting = next((s for s in rec["sittings"] if s["started"] == began), None)
     if sitting is None:
-        sitting = {"started": began, "stages": 0, "jobs": jobs, "cpu": _cpu(),
-                   "cores": os.cpu_count()}
+        sitting = {"started": began, "stages": 0, "jobs": jobs, "cpu": machine.cpu_model(),
+                   "cores": machine.cores()}
         rec["sittings"].append(sitting)
     sitting.update(ended=datetime.now(timezone.utc).isoformat(timespec="seconds"),
                    wall_s=round(wall_s, 1), stages=sitting["stages"] + 1)

@@ -428,6 +428,31 @@ def test_learners_table_holds_the_learners_to_the_better_yardstick_present():
     assert t["dhappo - happo: verdict"] == "tie"             # exactly 0 on every seed
 
 
+def test_learners_table_sets_each_learner_against_the_cap_blind_rule():
+    """The cap-blind rule beside obs-rule: its level, and each learner minus it paired on the
+    episodes (seed means 0.80, 0.81, 0.79 against 0.86: -6.0 ± T2 * 1 / sqrt(3)). It is no
+    yardstick of `better`, above obs-rule (0.85) though it is here."""
+    seeds = [.7985, .8085, .7885]
+    f = point(6, {"dhappo": seeds, "happo": [s + .07 for s in seeds], "obs-rule": .8485,
+                  "cap-blind-rule": .8585, "coord-greedy": .9})
+    t = learners_table({"fig5": f}).iloc[0]
+    assert t["cap-blind-rule"] == "86.0" and t["better"] == "obs-rule"
+    cols = list(t.index)
+    assert cols.index("cap-blind-rule") == cols.index("obs-rule") + 1
+    assert t["dhappo - cap-blind-rule"] == f"-6.0 ± {T2 * 1.0 / np.sqrt(3):.1f}"
+    assert t["dhappo - cap-blind-rule: verdict"] == "not confirmed"    # [-8.5, -3.5]
+    assert t["happo - cap-blind-rule"] == f"+1.0 ± {T2 * 1.0 / np.sqrt(3):.1f}"
+    assert t["happo - cap-blind-rule: verdict"] == "tie"               # [-1.5, +3.5]
+    assert t["dhappo - better"] == "-5.0 ± 2.5"                          # still obs-rule
+    # results from before the rule: its columns say so, the rest is unchanged
+    old = learners_table({"fig5": f[f.method != "cap-blind-rule"]}).iloc[0]
+    for c in ("cap-blind-rule", "dhappo - cap-blind-rule", "dhappo - cap-blind-rule: verdict",
+              "happo - cap-blind-rule", "happo - cap-blind-rule: verdict"):
+        assert old[c] == "-"
+    assert old.drop([c for c in cols if "cap-blind" in c]).equals(
+        t.drop([c for c in cols if "cap-blind" in c]))
+
+
 # --- the budget's flattening check ---------------------------------------------------------------
 def test_flattening_by_hand():
     a = curve([0, 5, 9, 10, 10, 12, 11, 10, 12, 13])
@@ -518,3 +543,46 @@ def test_the_observation_table_pairs_each_observation_on_the_default_episodes():
     assert "paper - derived" not in t.loc["dhappo"].dropna().index
     assert cl.observation_table({"fig5": df}, None).learner.tolist() == ["dhappo", "happo"]
     assert cl.observation_table({"fig5": df.assign(setting="fig5_4")}, derived).empty
+
+
+def test_a_cell_without_meaning_prints_a_dash_not_nan():
+    """figures/claims.md's tables: the learners as trained have no `paper - derived` (NaN in the
+    frame), a budget figure can be missing; each prints `-`."""
+    from lain import readme
+    df = point(6, {"dhappo": [0.92, 0.925, 0.93], "happo": [0.88, 0.89, 0.90],
+                   "obs-rule": 0.89}).assign(setting="default", sweep="fig5")
+    derived = point(6, {"dhappo-derived": [0.90, 0.905, 0.91]}).drop(columns="x")
+    obs = cl.observation_table({"fig5": df}, derived)
+    assert obs["paper - derived"].isna().sum() == 2                # dhappo, happo
+    flat = pd.DataFrame({"policy": ["default", "fig5_8"], "move": [1.25, np.nan]})
+    claims = pd.DataFrame({"claim": ["c"], "ours": [None], "verdict": ["tie"]})
+    text = readme.claims_markdown("made-up", claims, flat, learners_table({"fig5": df}), obs)
+    rows = {ln.split("|")[1].strip(): [c.strip() for c in ln.split("|")[2:-1]]
+            for ln in text.splitlines() if ln.startswith("| ")}
+    cells = [c.lower() for r in rows.values() for c in r]
+    assert "nan" not in cells and "none" not in cells
+    assert rows["dhappo"][-2:] == ["-", "-"] and rows["happo"][-2:] == ["-", "-"]
+    assert rows["dhappo-derived"][-1] == "confirmed"
+    assert rows["default"] == ["1.2"] and rows["fig5_8"] == ["-"]        # floatfmt kept
+    assert rows["c"] == ["-", "tie"]
+    assert readme.markdown_table(claims) == ("| claim | ours | verdict |\n|---|---|---|\n"
+                                             "| c | - | tie |")
+
+
+def test_fig4a_in_the_default_profile_judges_tanh_and_relu_against_the_other_three(tmp_path):
+    """The default profile runs all five of the paper's activations; the claim holds only if
+    tanh (the default run) and ReLU are each ahead of sigmoid, SELU and leaky ReLU."""
+    from lain.config import load_params
+    from lain.results import curve_groups
+    _, panels = curve_groups(load_params("params.yaml", profile="default"), tmp_path)
+    act = panels["activation"]
+    assert act == {"default": "tanh", "act_relu": "relu", "act_sigmoid": "sigmoid",
+                   "act_selu": "selu", "act_leaky_relu": "leaky_relu"}
+    ok = {"default": [110, 111, 109], "act_relu": [108, 109, 107], "act_sigmoid": [100] * 3,
+          "act_selu": [104, 105, 103], "act_leaky_relu": [106, 107, 105]}
+    c = fig4_claim(ok, {"activation": act}, "Fig. 4a")
+    assert c.verdict == "confirmed" and "act_relu - act_leaky_relu" in c.reason
+    assert "act_selu = selu, act_leaky_relu = leaky_relu" in c.reason
+    close = {**ok, "act_leaky_relu": [108, 110, 106]}     # as good as ReLU: not the two best
+    c = fig4_claim(close, {"activation": act}, "Fig. 4a")
+    assert c.verdict == "tie" and "act_leaky_relu" in c.reason

@@ -100,3 +100,34 @@ def test_nested_profile_entries_read_as_dotted_keys(tmp_path):
     path.write_text(yaml.safe_dump(raw))
     with pytest.raises(ConfigError, match="training.no_such_key"):
         load_params(path, profile="smoke")
+
+
+def test_each_learner_trains_with_its_own_settings(params):
+    """training.by_method: a learner's own settings over the shared ones; the other learner
+    and a Fig. 4 variant's own key are untouched by it."""
+    from lain.config import learner_params
+    from lain.experiments import variant_params
+    p = with_overrides(params, {"training.by_method": {"dhappo": {"credit": "team",
+                                                                  "actor_lr": 5e-4}}})
+    d, h = learner_params(p, "dhappo").training, learner_params(p, "happo").training
+    assert (d.credit, d.actor_lr) == ("team", 5e-4)
+    assert (h.credit, h.actor_lr) == (params.training.credit, params.training.actor_lr)
+    assert d.by_method == {} and h.by_method == {}          # a run records what it used
+    v = learner_params(variant_params(p, "lr_1e-4"), "dhappo").training
+    assert (v.actor_lr, v.credit) == (1e-4, "team")          # the variant's own key wins
+    # so does any explicit override (a command line's training.actor_lr=...)
+    e = learner_params(with_overrides(p, {"training.actor_lr": 2e-3}), "dhappo").training
+    assert (e.actor_lr, e.credit) == (2e-3, "team")
+    bare = with_overrides(params, {"training.by_method": {}})
+    assert learner_params(bare, "happo") is bare             # nothing to apply: the same object
+
+
+@pytest.mark.parametrize("bad, match", [
+    ({"dhappo": {"actor_lrr": 1e-3}}, r"by_method\.dhappo: unknown \['actor_lrr'\]; allowed: .*actor_lr"),
+    ({"dhappo": {"actor_lr": -1}}, r"by_method\.dhappo\.actor_lr: .*greater than 0"),
+    ({"dhappo": {"by_method": {}}}, r"by_method\.dhappo: unknown \['by_method'\]"),
+    ({"ppo": {}}, r"training\.by_method.*'happo' or 'dhappo'"),
+])
+def test_a_bad_learner_setting_names_its_key(params, bad, match):
+    with pytest.raises(ConfigError, match=match):
+        with_overrides(params, {"training.by_method": bad})

@@ -26,17 +26,22 @@ def params():
 
 
 def rollout(params, method, observation, fast, seed=3):
-    p = with_overrides(params, {**SMALL, "training.observation": observation})
+    inputs = {}
+    if observation == "paper-log":
+        observation, inputs = "paper", {"training.input_scale": "log",
+                                        "training.dest_inputs": "row_task"}
+    p = with_overrides(params, {**SMALL, "training.observation": observation, **inputs})
     runner = Runner(method, p, seed)
     runner.algo.fast_acting = fast
     return runner.collect()[0]
 
 
-@pytest.mark.parametrize("observation", ["derived", "paper"])
+@pytest.mark.parametrize("observation", ["derived", "paper", "paper-log"])
 @pytest.mark.parametrize("method", ["happo", "dhappo"])
 def test_a_rollout_is_the_reference_rollout(params, method, observation):
     """One update's rollout, fast and reference, from the same seed: every stored array equal
-    (the observation and the critic's state bit for bit, the sampled actions identical)."""
+    (the observation and the critic's state bit for bit, the sampled actions identical).
+    paper-log: the paper observation read on the log scale by a DestHead that reads the task."""
     ref, fast = (rollout(params, method, observation, f) for f in (False, True))
     assert ref.active.any()
     for name in ("obs", "state", "allowed", "active", "actions", "noise", "rewards", "dones",
@@ -46,11 +51,14 @@ def test_a_rollout_is_the_reference_rollout(params, method, observation):
         assert torch.equal(a, b), name
 
 
+@pytest.mark.parametrize("inputs", [{}, {"training.input_scale": "log",
+                                          "training.dest_inputs": "row_task"}])
 @pytest.mark.parametrize("method", ["happo", "dhappo"])
-def test_deterministic_acting_is_the_reference_acting(params, method):
+def test_deterministic_acting_is_the_reference_acting(params, method, inputs):
     """Validation and evaluation play the argmax (z_K = 0): the fast and the reference path
-    decide the same slots, with trained-looking weights (scaled up so that logits differ)."""
-    p = with_overrides(params, {**SMALL, "training.observation": "paper"})
+    decide the same slots, with trained-looking weights (scaled up so that logits differ);
+    also through the log scale and with the DestHead reading the task."""
+    p = with_overrides(params, {**SMALL, "training.observation": "paper", **inputs})
     runner = Runner(method, p, 0)
     with torch.no_grad():
         for a in runner.algo.actors:
@@ -190,3 +198,28 @@ def test_the_compiled_linear_rule_is_its_reference(params):
         n_active += int(step.active.sum())
         step = env.step(fast)
     assert n_active > 0
+
+
+def test_the_compiled_cap_blind_rule_is_its_reference(params):
+    """The cap-blind rule (features seen without the upload cap) compiled against its numpy
+    reference (decide_slot on SlotDecisions(env, cap_blind=True)): the same actions at every
+    slot, at 2 MHz, where the cap binds and the cap-blind rule chooses otherwise than obs-rule."""
+    from lain.decisions import decide_slot
+    from lain.env import BatchedEnv
+    from lain.obs_rule import HAND_RULES, ObsRule, hand_weights
+    p = with_overrides(params, {"scenario.n_uavs": 4, "scenario.slots": 16,
+                                "scenario.epoch_slots": 8, "scenario.channel.bandwidth_hz": 2e6})
+    rng = np.random.default_rng(0)
+    w = np.vstack([hand_weights(HAND_RULES["admissible > slack > energy"]),
+                   rng.standard_normal(11)])
+    blind, aware = ObsRule(w, cap_blind=True), ObsRule(w)
+    env = BatchedEnv(p.scenario, n_envs=4, seed=2)
+    step = env.reset()
+    n_differ = 0
+    for _ in range(p.scenario.slots):
+        fast = blind(env, step)
+        np.testing.assert_array_equal(fast, decide_slot(SlotDecisions(env, cap_blind=True),
+                                                        blind.choose))
+        n_differ += int((fast != aware(env, step)).sum())
+        step = env.step(fast)
+    assert n_differ > 0, "the cap never bound: the cap-blind path was not exercised"

@@ -1,5 +1,6 @@
 """obs-rule (lain.obs_rule): the best fixed linear rule over the derived per-task features, its
-weights searched on the validation episodes only."""
+weights searched on the validation episodes only; and the cap-blind rule, the same rule seeing
+those features without the upload cap."""
 from __future__ import annotations
 
 import numpy as np
@@ -8,10 +9,11 @@ import pytest
 
 from lain import obs_rule
 from lain.config import ConfigError, with_overrides
-from lain.decisions import DEST_FEATURES, decision_layout
+from lain.decision_kernels import decide_slot_rule
+from lain.decisions import DEST_FEATURES, SlotDecisions, decide_slot, decision_layout
 from lain.env import BatchedEnv, run
 from lain.evaluate import evaluate
-from lain.methods import figure_methods, get, make_method
+from lain.methods import figure_methods, get, make_method, point_methods
 from lain.obs_rule import (HAND_RULES, ObsRule, best_obs_rule, hand_weights, normalise,
                            score_candidates)
 
@@ -112,8 +114,8 @@ def test_candidates_side_by_side_play_as_they_would_alone(params):
                                m_a.completion_ratio.to_numpy().reshape(3, n).mean(axis=1))
 
 
-def test_the_search_uses_the_validation_episodes_only_and_only_improves(params, monkeypatch):
-    p = with_overrides(params, SEARCH)
+def record_seeds(monkeypatch) -> list:
+    """The seeds of every BatchedEnv the search makes from here on (its cache emptied)."""
     seeds = []
 
     class Recording(BatchedEnv):
@@ -123,6 +125,12 @@ def test_the_search_uses_the_validation_episodes_only_and_only_improves(params, 
 
     monkeypatch.setattr(obs_rule, "BatchedEnv", Recording)
     monkeypatch.setattr(obs_rule, "_CACHE", {})
+    return seeds
+
+
+def test_the_search_uses_the_validation_episodes_only_and_only_improves(params, monkeypatch):
+    p = with_overrides(params, SEARCH)
+    seeds = record_seeds(monkeypatch)
     w, table = best_obs_rule(p)
     assert seeds and set(seeds) == {p.evaluation.validation_seed}
     assert p.evaluation.seed not in seeds
@@ -190,3 +198,113 @@ def test_the_search_settings_are_validated(params):
     from lain.config import parse_params
     with pytest.raises(ConfigError, match=r"baselines\.obs_rule\.extra: unknown key"):
         parse_params(raw)
+
+
+# --- the cap-blind rule: the same rule, its features seen without the upload cap --------------
+WHOLE_REGION = [dict(x=500.0, y=500.0, radius=800.0, backlog=6, arrival_rate=0.0)]
+# a setting where the cap binds now and then (2 MHz: the uploads are long)
+NARROW = {**SEARCH, "scenario.channel.bandwidth_hz": 2e6}
+
+
+def cap_binds(params, cap_blind: bool):
+    """One UAV, two tasks, TBS 0 (action 1) and TBS 1 (action 2). Task 0's deadline leaves it
+    1.5 full-band upload times after its compute at TBS 0: admitted there alone, it caps TBS
+    0's uploads at 1.5, so a second upload would make it late. Task 1 is small and due late:
+    at TBS 0 it would meet its own deadline, but a second upload breaks the cap."""
+    p = with_overrides(params, {"scenario.slots": 8, "scenario.epoch_slots": 4,
+                                "scenario.k_pull": 2, "scenario.n_uavs": 1,
+                                "scenario.areas": WHOLE_REGION})
+    env = BatchedEnv(p.scenario, n_envs=1, seed=1, assigner="nearest")
+    env.reset()
+    d = SlotDecisions(env, cap_blind=cap_blind)
+    v = d.view
+    assert v.active.all() and d.t0 == 0.0
+    bits0 = v.bits[0, 0, 0]
+    serve0, up0 = bits0 * d.cycles_per_bit / d.hz[0, 0, 1], bits0 / d.rate[0, 0, 1]
+    v.deadline_s[0, 0] = [serve0 + 1.5 * up0, 3.0 * d.tau]
+    return d
+
+
+def test_the_cap_blind_view_leaves_out_only_the_upload_cap_by_hand(params):
+    L = decision_layout(4, 1)
+    views = {}
+    for blind in (False, True):
+        d = cap_binds(params, blind)
+        views[blind, 0] = d.observe(0)[0]
+        assert d.admit(0, np.array([[1]]))[0, 0]                    # task 0 at TBS 0
+        assert d.cap[0, d.node[0, 0, 1]] == pytest.approx(1.5)
+        views[blind, 1] = d.observe(1)[0]
+        # the admission applies the cap whatever the rule sees: task 1 is refused at TBS 0
+        assert not d.admit(1, np.array([[1]]))[0, 0]
+    rows = {k: obs[0, 0, L["dest"]].reshape(4, F) for k, obs in views.items()}
+    A = DEST_FEATURES.index("admissible")
+    # before any upload the cap is infinite: both views alike
+    np.testing.assert_array_equal(views[False, 0], views[True, 0])
+    # task 1 at TBS 0: its own completion 2 u1 + s0 + s1 meets its deadline ...
+    assert rows[False, 1][1, DEST_FEATURES.index("slack")] > 0
+    # ... so only the cap refuses it: obs-rule sees 0, the cap-blind rule 1; every other
+    # destination and every other feature the same
+    assert rows[False, 1][:, A].tolist() == [1.0, 0.0, 1.0, 1.0]
+    assert rows[True, 1][:, A].tolist() == [1.0, 1.0, 1.0, 1.0]
+    differ = views[False, 1] != views[True, 1]
+    assert differ.sum() == 1 and differ[0, 0, L["dest"].start + F + A]
+
+
+def test_the_cap_blind_rule_sends_a_task_where_the_cap_refuses_it(params):
+    """`admissible` first, then a TBS: both rules send task 0 to TBS 0 (ties: the lower index);
+    for task 1 obs-rule sees TBS 0 capped and takes TBS 1, the cap-blind rule takes TBS 0,
+    where the admission refuses it. The compiled rule and its numpy reference alike."""
+    w = w_of(admissible=1.0, is_tbs=0.5)
+    for blind, want in ((False, [[[1, 2]]]), (True, [[[1, 1]]])):
+        rule = ObsRule(w, cap_blind=blind)
+        fast = decide_slot_rule(cap_binds(params, blind), rule.per_env(1))
+        ref = decide_slot(cap_binds(params, blind), rule.choose)
+        np.testing.assert_array_equal(fast, want)
+        np.testing.assert_array_equal(ref, want)
+
+
+def test_obs_rule_is_cap_aware_by_default(params):
+    """ObsRule(w) is ObsRule(w, cap_blind=False), and best_obs_rule's default search is the
+    cap-aware one: obs-rule as before."""
+    w = hand_weights(HAND_RULES["admissible > slack > energy"])
+    assert not ObsRule(w).cap_blind and ObsRule(w, cap_blind=True).cap_blind
+    p = with_overrides(params, NARROW)
+    env = BatchedEnv(p.scenario, n_envs=2, seed=3, assigner="vcg")
+    a, b = (run(env, r) for r in (ObsRule(w), ObsRule(w, cap_blind=False)))
+    pd.testing.assert_frame_equal(a, b)
+
+
+def test_the_cap_blind_search_is_its_own_on_the_validation_episodes(params, monkeypatch):
+    p = with_overrides(params, NARROW)
+    seeds = record_seeds(monkeypatch)
+    w, table = best_obs_rule(p, cap_blind=True)
+    assert set(seeds) == {p.evaluation.validation_seed}
+    assert len(seeds) == 1 + p.baselines.obs_rule.rounds
+    ev = p.evaluation
+    hand = np.vstack([hand_weights(r) for r in HAND_RULES.values()])
+    # the candidates were scored as the cap-blind rule, which here completes differently
+    blind = score_candidates(p, hand, ev.episodes, ev.validation_seed, cap_blind=True)
+    aware = score_candidates(p, hand, ev.episodes, ev.validation_seed)
+    np.testing.assert_array_equal(table.completion_ratio[:len(HAND_RULES)], blind)
+    assert (blind != aware).any(), "the cap never binds here: the test would not see a mix-up"
+    # cached apart from obs-rule's search, which is the default
+    w_aware, t_aware = best_obs_rule(p)
+    np.testing.assert_array_equal(t_aware.completion_ratio[:len(HAND_RULES)], aware)
+    n = len(seeds)
+    w2, t2 = best_obs_rule(p, cap_blind=True)
+    assert len(seeds) == n and (w2 == w).all() and t2.equals(table)
+    np.testing.assert_array_equal(best_obs_rule(p, cap_blind=False)[0], w_aware)
+
+
+def test_the_cap_blind_rule_is_evaluated_at_every_point_but_not_drawn(params, monkeypatch):
+    m = get("cap-blind-rule")
+    assert m.kind == "sanity" and m.assigner == "vcg" and not m.in_figures
+    assert "cap-blind-rule" not in figure_methods()
+    points = point_methods()
+    assert points.index("cap-blind-rule") == points.index("obs-rule") + 1
+    assert [n for n in points if n != "cap-blind-rule"] == figure_methods()
+    p = with_overrides(params, NARROW)
+    monkeypatch.setattr(obs_rule, "_CACHE", {})
+    assigner, off = make_method("cap-blind-rule", p)
+    assert assigner == "vcg" and isinstance(off, ObsRule) and off.cap_blind
+    np.testing.assert_array_equal(off.weights, best_obs_rule(p, cap_blind=True)[0])

@@ -8,6 +8,7 @@ anything else. Same tiny FakeEnv settings as tests/test_marl.py.
 from __future__ import annotations
 
 import importlib
+import shutil
 import warnings
 from pathlib import Path
 
@@ -181,13 +182,42 @@ def test_train_seeds_side_by_side_restarts_over_a_foreign_checkpoint(base_params
 
 def test_the_pipeline_restarts_and_the_fingerprint_covers_what_dvc_tracks():
     stages = yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"]
-    for name in ("train", "train_fig4"):
+    assert "lain/marl/train.py" in TRAINING_CODE and "lain/env.py" in TRAINING_CODE
+    for name in ("train", "train_fig4", "train_derived"):
         st = stages[name]
         assert "-p foreign restart" in " ".join(st["cmd"].split()), name
-        code = sorted(d.removeprefix("lain/") for d in st["deps"] if d.startswith("lain/"))
+        code = sorted(d for d in st["deps"] if d == "lain" or d.startswith("lain/"))
         assert code == sorted(TRAINING_CODE), name
         model = [o for o in st["outs"] if isinstance(o, dict)]
         assert [next(iter(o.values())) for o in model] == [{"persist": True}], name
+
+
+def _copy_repo(dst: Path) -> Path:
+    """lain/ and the train notebook, what the fingerprint reads, in a folder of their own."""
+    shutil.copytree(ROOT / "lain", dst / "lain", ignore=shutil.ignore_patterns("__pycache__"))
+    (dst / "notebooks").mkdir()
+    shutil.copy(ROOT / "notebooks" / "train.ipynb", dst / "notebooks")
+    return dst
+
+
+def test_the_fingerprint_moves_with_the_training_code_only(tmp_path):
+    """A line added to a module training runs changes it; one added to a tool beside the
+    learners that the train notebook does not import (lain/marl/study.py), or to lain/readme.py,
+    does not."""
+    root = _copy_repo(tmp_path)
+    before = code_fingerprint(root)
+    assert before == code_fingerprint(ROOT)
+    for tool in ("lain/marl/study.py", "lain/readme.py"):
+        assert tool not in TRAINING_CODE
+        with open(root / tool, "a") as f:
+            f.write("# a comment\n")
+        assert code_fingerprint(root) == before, tool
+    for used in ("lain/env.py", "lain/marl/happo.py"):
+        text = (root / used).read_text()
+        (root / used).write_text(text + "# a comment\n")
+        assert code_fingerprint(root) != before, used
+        (root / used).write_text(text)
+    assert code_fingerprint(root) == before
 
 
 def test_the_fingerprint_covers_every_lain_module_training_imports():
@@ -208,9 +238,7 @@ def test_the_fingerprint_covers_every_lain_module_training_imports():
             "print(' '.join(sorted(m for m in sys.modules if m.startswith('lain'))))\n")
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
                          check=True, timeout=300).stdout.split()
-    covered = {"lain", "lain.config",                  # config: reaches a run via its params
-               "lain.atomic"}                          # atomic: how files are written, no weight
-    for rel in TRAINING_CODE:
-        covered |= ({f"lain.marl.{p.stem}" for p in (ROOT / "lain" / rel).glob("*.py")}
-                    | {"lain.marl"} if rel == "marl" else {f"lain.{Path(rel).stem}"})
+    covered = {".".join(Path(rel).with_suffix("").parts).removesuffix(".__init__")
+               for rel in TRAINING_CODE}
+    assert {"lain.marl.train", "lain.env", "lain.decisions"} <= set(out)
     assert set(out) <= covered, sorted(set(out) - covered)

@@ -25,7 +25,8 @@ from torch import Tensor, nn
 
 from lain.marl.tanh import Tanh   # the actors' tanh: training and acting compute the same
 
-__all__ = ["ActorOut", "MLPActor", "DiffusionActor", "SlotHead", "DestHead", "make_actor",
+__all__ = ["ActorOut", "MLPActor", "DiffusionActor", "SlotHead", "DestHead", "LogScale",
+           "make_actor",
            "masked_probs",
            "slot_log_prob_and_entropy", "log_prob_and_entropy", "sample_actions", "act_all",
            "StackedActors",
@@ -49,6 +50,31 @@ def _linear(n_in: int, n_out: int, gain: float) -> nn.Linear:
     nn.init.orthogonal_(layer.weight, gain=gain)
     nn.init.zeros_(layer.bias)
     return layer
+
+
+class LogScale(nn.Module):
+    """A fixed input transform (training.input_scale 'log'): columns `cols` of the input read as
+    ln(1 + x / unit) / ln(1 + 1 / unit), the others as they are. The divisor keeps the inputs
+    at the linear scale's size (0 -> 0, the quantity's reference 1 -> 1, ten times it ~1.5):
+    read raw, logs up to ~7 saturated the DestHead's tanh units, which take the rows without a
+    LayerNorm. No weights: rebuilt from the checkpoint's sizes (lain.decisions.log_columns), so
+    a state dict does not change with it."""
+
+    def __init__(self, cols, units):
+        super().__init__()
+        units = torch.as_tensor(units, dtype=torch.float32)
+        self.register_buffer("cols", torch.as_tensor(cols, dtype=torch.long), persistent=False)
+        self.register_buffer("units", units, persistent=False)
+        self.register_buffer("gains", 1.0 / torch.log1p(1.0 / units), persistent=False)
+
+    def forward(self, x: Tensor) -> Tensor:
+        y = x.clone()
+        y[..., self.cols] = torch.log1p(x[..., self.cols] / self.units) * self.gains
+        return y
+
+
+def _inputs(scale: LogScale | None) -> nn.Module:
+    return nn.Identity() if scale is None else scale
 
 
 def _mlp(n_in: int, hidden: int, activation: str, layer_norm: bool = True) -> nn.Sequential:
@@ -97,39 +123,47 @@ class DestHead(nn.Module):
         logits[:, d, 0] = w_2 . act(W_h h + W_g g_d + b_1) + b_2,
     h the actor's features (B, hidden), g_d destination d's features read from the observation
     (lain.decisions.DEST_FEATURES: its upload, wait, compute, slack, admissibility, energy and
-    kind). Every destination's row trains the same weights: what makes a destination good is
-    learned once, not once per destination index."""
+    kind), followed by the observation's columns `task` (training.dest_inputs 'row_task': the
+    task's size and time to deadline), so that one unit can weigh a destination's rate against
+    the task's size directly, not only through h. Every destination's row trains the same
+    weights: what makes a destination good is learned once, not once per destination index."""
 
     WIDTH = 32   # the per-destination layer: applied n_dest times per decision, kept narrow
 
-    def __init__(self, hidden: int, n_dest: int, dest: slice, activation: str):
+    def __init__(self, hidden: int, n_dest: int, dest: slice, activation: str,
+                 task: tuple[int, ...] = ()):
         super().__init__()
         gain = nn.init.calculate_gain(activation)
-        self.n_dest, self.dest = n_dest, dest
+        self.n_dest, self.dest, self.task = n_dest, dest, tuple(task)
         self.n_features = (dest.stop - dest.start) // n_dest
         self.h_in = _linear(hidden, self.WIDTH, gain)
-        self.f_in = nn.Linear(self.n_features, self.WIDTH, bias=False)
+        self.f_in = nn.Linear(self.n_features + len(self.task), self.WIDTH, bias=False)
         nn.init.orthogonal_(self.f_in.weight, gain=gain)
         self.act = ACTIVATIONS[activation]()
         self.out = _linear(self.WIDTH, 1, gain=0.01)              # HARL: near-uniform at start
 
     def dest_features(self, obs: Tensor) -> Tensor:
-        """(..., n_dest, n_features) from observations (..., obs_dim)."""
-        return obs[..., self.dest].unflatten(-1, (self.n_dest, self.n_features))
+        """(..., n_dest, n_features + len(task)) from observations (..., obs_dim)."""
+        rows = obs[..., self.dest].unflatten(-1, (self.n_dest, self.n_features))
+        if not self.task:
+            return rows
+        task = obs[..., list(self.task)].unsqueeze(-2).expand(*rows.shape[:-1], len(self.task))
+        return torch.cat([rows, task], -1)
 
     def forward(self, h: Tensor, obs: Tensor) -> Tensor:
         z = self.act(self.h_in(h).unsqueeze(1) + self.f_in(self.dest_features(obs)))
         return self.out(z)                                         # (B, n_dest, 1)
 
 
-def _obs_head(hidden: int, n_dest: int, k_pull: int, activation: str, slots, dest
+def _obs_head(hidden: int, n_dest: int, k_pull: int, activation: str, slots, dest, task=()
               ) -> nn.Module | None:
     """The head that reads the observation besides the body's features: SlotHead (`slots`),
-    DestHead (`dest`, one decision), or None (a plain Linear head)."""
+    DestHead (`dest`, one decision; `task`: the task's columns it also reads), or None (a
+    plain Linear head)."""
     if dest is not None:
         if k_pull != 1:
             raise ValueError(f"DestHead: one decision per sample (k_pull 1), got {k_pull}")
-        return DestHead(hidden, n_dest, dest, activation)
+        return DestHead(hidden, n_dest, dest, activation, task)
     if slots is not None:
         return SlotHead(hidden, n_dest, k_pull, slots, activation)
     return None
@@ -139,17 +173,20 @@ class MLPActor(nn.Module):
     noise_dim = 0
 
     def __init__(self, obs_dim: int, k_pull: int, n_dest: int, hidden: int, activation: str,
-                 slots: tuple[slice, ...] | None = None, dest: slice | None = None):
+                 slots: tuple[slice, ...] | None = None, dest: slice | None = None,
+                 task: tuple[int, ...] = (), scale: LogScale | None = None):
         super().__init__()
         self.k_pull, self.n_dest = k_pull, n_dest
+        self.inputs = _inputs(scale)        # body and head read the observation through it
         self.body = _mlp(obs_dim, hidden, activation)
-        head = _obs_head(hidden, n_dest, k_pull, activation, slots, dest)
+        head = _obs_head(hidden, n_dest, k_pull, activation, slots, dest, task)
         if head is None:
             self.head = _linear(hidden, n_dest * k_pull, gain=0.01)   # HARL: near-uniform at start
         else:
             self.obs_head = head
 
     def forward(self, obs: Tensor, noise: Tensor | None = None) -> ActorOut:
+        obs = self.inputs(obs)
         h = self.body(obs)
         if hasattr(self, "obs_head"):
             return ActorOut(self.obs_head(h, obs))
@@ -182,9 +219,11 @@ class DiffusionActor(nn.Module):
 
     def __init__(self, obs_dim: int, k_pull: int, n_dest: int, hidden: int, activation: str,
                  latent_dim: int, steps: int, slots: tuple[slice, ...] | None = None,
-                 dest: slice | None = None):
+                 dest: slice | None = None, task: tuple[int, ...] = (),
+                 scale: LogScale | None = None):
         super().__init__()
         self.k_pull, self.n_dest, self.noise_dim, self.steps = k_pull, n_dest, latent_dim, steps
+        self.inputs = _inputs(scale)
         gain = nn.init.calculate_gain(activation)
         act = ACTIVATIONS[activation]
         self.act = act()
@@ -198,7 +237,7 @@ class DiffusionActor(nn.Module):
         nn.init.orthogonal_(self.d_cond.weight, gain=gain)
         self.d_hidden = _linear(hidden, hidden, gain)
         self.d_out = _linear(hidden, latent_dim, gain=1.0)
-        head = _obs_head(hidden, n_dest, k_pull, activation, slots, dest)
+        head = _obs_head(hidden, n_dest, k_pull, activation, slots, dest, task)
         if head is None:                                                               # psi
             self.decoder = nn.Sequential(_linear(latent_dim, hidden, gain), act(),
                                          _linear(hidden, n_dest * k_pull, gain=0.01))
@@ -222,6 +261,7 @@ class DiffusionActor(nn.Module):
         return self.d_out(self.act(self.d_hidden(h)))
 
     def forward(self, obs: Tensor, noise: Tensor) -> ActorOut:
+        obs = self.inputs(obs)
         feat = self.encoder(obs)
         cond = self.d_cond(feat)
         time_h = self.time_mlp(self.t_emb) + self.d_z.bias      # (K, hidden), shared by the batch
@@ -255,16 +295,18 @@ class DiffusionActor(nn.Module):
 
 def make_actor(method: str, obs_dim: int, k_pull: int, n_dest: int, hidden: int,
                activation: str, latent_dim: int, steps: int,
-               slots: tuple[slice, ...] | None = None, dest: slice | None = None) -> nn.Module:
+               slots: tuple[slice, ...] | None = None, dest: slice | None = None,
+               task: tuple[int, ...] = (), scale: LogScale | None = None) -> nn.Module:
     """`slots`: where each task slot's features sit in the observation (present, size, slack),
     for the shared head (training.actor_head: shared); `dest`: where the destinations' rows
-    sit, for the per-task decision's DestHead (training.decision: task); neither: the per-slot
-    head."""
+    sit, for the per-task decision's DestHead (training.decision: task), `task` the task's
+    columns it also reads; neither: the per-slot head. `scale`: the input transform
+    (training.input_scale 'log'), None for the observation as it is."""
     if method == "happo":
-        return MLPActor(obs_dim, k_pull, n_dest, hidden, activation, slots, dest)
+        return MLPActor(obs_dim, k_pull, n_dest, hidden, activation, slots, dest, task, scale)
     if method == "dhappo":
         return DiffusionActor(obs_dim, k_pull, n_dest, hidden, activation, latent_dim, steps,
-                              slots, dest)
+                              slots, dest, task, scale)
     raise ValueError(f"method: must be one of ('happo', 'dhappo'), got {method!r}")
 
 
@@ -412,6 +454,7 @@ class StackedActors:
         first = actors[0]
         self.n_agents, self.noise_dim = len(actors), first.noise_dim
         self.n_dest, self.k_pull = first.n_dest, first.k_pull
+        self.inputs = first.inputs          # the same fixed transform for every agent
         self.device = next(first.parameters()).device
         part = lambda name: _Stacked([getattr(a, name) for a in actors])   # noqa: E731
         if isinstance(first, DiffusionActor):
@@ -431,7 +474,7 @@ class StackedActors:
 
     @torch.no_grad()
     def logits(self, obs: Tensor, noise: Tensor) -> Tensor:
-        x = obs.transpose(0, 1)                                  # (U, E, obs_dim)
+        x = self.inputs(obs.transpose(0, 1))                     # (U, E, obs_dim)
         E = obs.shape[0]
         if not self.diffusion:
             h = self.body(x)

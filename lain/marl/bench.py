@@ -17,8 +17,6 @@ from __future__ import annotations
 
 import argparse
 import json as jsonlib
-import os
-import platform
 import statistics
 import time
 from pathlib import Path
@@ -26,6 +24,7 @@ from pathlib import Path
 import torch
 
 from lain.config import load_params, with_overrides
+from lain.machine import describe
 from lain.marl.train import METHODS, Runner
 
 __all__ = ["bench_train"]
@@ -77,8 +76,7 @@ def bench_train(json: bool = False, methods: tuple[str, ...] = METHODS, updates:
                 f"{cfg.minibatch_size}, {cfg.ppo_epochs} epochs, hidden {cfg.hidden}, latent "
                 f"{cfg.latent_dim}, K {cfg.diffusion_steps}, {cfg.torch_threads} torch thread(s), "
                 f"device {cfg.device}, {updates} timed update(s), median of {repeats}")
-    machine = (f"{platform.machine()}, {os.cpu_count()} cpu, load {os.getloadavg()[0]:.2f}, "
-               f"torch {torch.__version__}")
+    machine = describe(f"torch {torch.__version__}")
     paths = (True, False) if reference else (True,)
     runs = {(m, f): [] for m in methods for f in paths}
     for _ in range(repeats):

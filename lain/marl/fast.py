@@ -25,7 +25,7 @@ from numba import njit
 
 from lain.decision_kernels import EXACT, admit, observe, scalars, state_paper
 from lain.decisions import CLIP, OBSERVATIONS, SlotDecisions, layout_of, paper_state_layout
-from lain.marl.actors import ACTIVATIONS, LOGIT_BOUND, DiffusionActor
+from lain.marl.actors import ACTIVATIONS, LOGIT_BOUND, DiffusionActor, LogScale
 from lain.marl.tanh import tanh_in_place, tanh_scalar as _tanh   # the torch actors' own
 
 __all__ = ["PackedActors", "pack_actors", "slot_draws", "decide_slot_fast"]
@@ -55,6 +55,9 @@ class PackedActors(NamedTuple):
     o_w: np.ndarray; o_b: np.ndarray                  # (U, W), (U,) -> one logit
     w2_t: np.ndarray; d_cond_t: np.ndarray; d_h_t: np.ndarray                              # noqa: E702
     d_out_t: np.ndarray; h_w_t: np.ndarray                                                 # noqa: E702
+    in_cols: np.ndarray; in_units: np.ndarray         # LogScale: columns read as ln(1 + x / unit)
+    in_gains: np.ndarray                              # ... times 1 / ln(1 + 1 / unit)
+    task_cols: np.ndarray                             # DestHead: the task's columns after each row
 
 
 def _t(x: torch.Tensor) -> np.ndarray:
@@ -78,6 +81,12 @@ def pack_actors(actors) -> PackedActors:
     lin = lambda m: m.weight.t()                                            # noqa: E731
     own = lambda m: m.weight                                                # noqa: E731
     act = next(k for k, v in ACTIVATIONS.items() if isinstance(first.obs_head.act, v))
+    scale = first.inputs if isinstance(first.inputs, LogScale) else None
+    inputs = dict(
+        in_cols=np.zeros(0, np.int64) if scale is None else scale.cols.numpy().astype(np.int64),
+        in_units=np.zeros(0, np.float32) if scale is None else _t(scale.units),
+        in_gains=np.zeros(0, np.float32) if scale is None else _t(scale.gains),
+        task_cols=np.array(first.obs_head.task, np.int64))
     empty3, empty2, empty1 = (np.zeros((len(actors),) + (0,) * n, np.float32) for n in (2, 1, 0))
     if diffusion:
         dz_b = _stack(actors, lambda a: a.d_z.bias)
@@ -116,7 +125,7 @@ def pack_actors(actors) -> PackedActors:
         o_w=_stack(actors, lambda a: a.obs_head.out.weight[0]),
         o_b=_stack(actors, lambda a: a.obs_head.out.bias[0]),
         w2_t=_stack(actors, lambda a: own(body(a)[4])),
-        h_w_t=_stack(actors, lambda a: own(a.obs_head.h_in)), **extra)
+        h_w_t=_stack(actors, lambda a: own(a.obs_head.h_in)), **inputs, **extra)
 
 
 def slot_draws(generator: torch.Generator | None, n_substeps: int, n_envs: int, n_agents: int,
@@ -272,9 +281,17 @@ def _logits(M, p, u, n_dest, n_feat, scratch, logits):
     DDIM chain and the decoder), then the DestHead on each destination's row."""
     xs, h1s, feats, conds, cts, hs, gs, zs, z0s, hhs, rows_, zds, zeros = scratch
     x, h1, feat = xs[:M], h1s[:M], feats[:M]
+    for r in range(M):                   # the input transform (LogScale), if any
+        for c in range(p.in_cols.size):
+            k = p.in_cols[c]
+            x[r, k] = np.log1p(x[r, k] / p.in_units[c]) * p.in_gains[c]
+    T = p.task_cols.size
     for r in range(M):                   # the destinations' rows, before x is normalised
         for d in range(n_dest):
-            rows_[r * n_dest + d] = x[r, d * n_feat:(d + 1) * n_feat]
+            row = rows_[r * n_dest + d]
+            row[:n_feat] = x[r, d * n_feat:(d + 1) * n_feat]
+            for c in range(T):           # and the task's columns after each (dest_inputs)
+                row[n_feat + c] = x[r, p.task_cols[c]]
     _body(x, p, u, h1, feat)
     if p.diffusion:
         cond, ct, h, g, z, z0 = conds[:M], cts[:M], hs[:M], gs[:M], zs[:M], z0s[:M]
@@ -349,7 +366,8 @@ def _slot(J, paper, active, bits, dl, node, remote, rate, hz, kappa, avail, work
     E, U, D = rate.shape
     obs_dim, N, K = obs.shape[3], work.shape[1], sc[6]
     F = kind.shape[2] + (7 if not paper else 6)
-    scratch = _scratch(E, obs_dim, p.b1.shape[1], noise.shape[3], p.h_b.shape[1], D, F)
+    scratch = _scratch(E, obs_dim, p.b1.shape[1], noise.shape[3], p.h_b.shape[1], D,
+                       F + p.task_cols.size)
     xs, zs = scratch[0], scratch[7]
     logits = np.empty((E, D), np.float32)
     envs = np.empty(E, np.int64)

@@ -21,9 +21,10 @@ import torch
 from torch import Tensor, nn
 
 from lain.config import Training
-from lain.decisions import layout_of
+from lain.decisions import (LOG_UNITS, layout_of, log_columns, paper_state_layout,
+                            state_log_columns)
 from lain.marl.acting import Acting
-from lain.marl.actors import act_all, make_actor, slot_log_prob_and_entropy
+from lain.marl.actors import LogScale, act_all, make_actor, slot_log_prob_and_entropy
 from lain.marl.buffer import Rollout, gae
 from lain.marl.critic import ValueNorm, VCritic, value_loss
 from lain.marl.flat import FlatParams
@@ -49,6 +50,8 @@ class Sizes:
     n_areas: int = 0                 # locates the task-slot features in the observation
     decision: str = "slot"           # training.decision: slot (k_pull heads) | task (one per task)
     observation: str = "derived"     # training.observation (decision task): derived | paper
+    input_scale: str = "linear"      # training.input_scale (paper observation): linear | log | soft_log
+    dest_inputs: str = "row"         # training.dest_inputs (DestHead): row | row_task
 
     @property
     def decisions_per_step(self) -> int:
@@ -73,10 +76,49 @@ class Sizes:
         layout = obs_layout(self.n_areas, self.n_dest, self.k_pull)
         return tuple(layout[k] for k in ("task_present", "task_size", "task_slack"))
 
+    def task_columns(self) -> tuple[int, ...]:
+        """The task's size and time to deadline in a task decision's observation, which the
+        DestHead reads beside each destination's row (dest_inputs 'row_task'); else ()."""
+        if self.dest_inputs == "row":
+            return ()
+        if self.decision != "task":
+            raise ValueError("training.dest_inputs: 'row_task' needs training.decision 'task'")
+        task = layout_of(self.observation, self.n_dest, self.n_agents)["task"]
+        return (task.start + 1, task.start + 2)
+
+    def _paper_only(self) -> None:
+        if self.decision != "task" or self.observation != "paper":
+            raise ValueError(f"training.input_scale: {self.input_scale!r} reads the paper "
+                             "observation's raw quantities (training.decision 'task', "
+                             "observation 'paper'), got "
+                             f"decision {self.decision!r}, observation {self.observation!r}")
+
+    def actor_scale(self) -> LogScale | None:
+        """The actors' input transform (input_scale 'log'), None for the observation as is."""
+        if self.input_scale == "linear":
+            return None
+        self._paper_only()
+        return LogScale(*log_columns(self.n_dest, self.n_agents, self.k_pull,
+                                     LOG_UNITS[self.input_scale]))
+
+    def critic_scale(self) -> LogScale | None:
+        """The critic's: the same quantities of the state (paper_state_layout) on the same
+        scale. Every node is some UAV's destination (itself, another UAV, a TBS, the ABS), so
+        there are n_dest nodes."""
+        if self.input_scale == "linear":
+            return None
+        self._paper_only()
+        n = self.n_dest
+        if paper_state_layout(n, n, self.n_agents)["time"].stop != self.state_dim:
+            raise ValueError(f"input_scale 'log': a state of {self.state_dim} is not the paper "
+                             f"state of {n} nodes and {self.n_agents} agents")
+        return LogScale(*state_log_columns(n, n, self.n_agents, self.k_pull,
+                                           LOG_UNITS[self.input_scale]))
+
     def make_actor(self) -> nn.Module:
         return make_actor(self.method, self.obs_dim, self.decisions_per_step, self.n_dest,
                           self.hidden, self.activation, self.latent_dim, self.diffusion_steps,
-                          self.slots(), self.dest())
+                          self.slots(), self.dest(), self.task_columns(), self.actor_scale())
 
 
 # --- the formulas of HAPPO, kept short on purpose ---------------------------------------------
@@ -155,7 +197,8 @@ class HAPPO:
         self.actors = nn.ModuleList(s.make_actor() for _ in range(s.n_agents)
                                     ).to(self.device)       # one actor per agent: no sharing
         self.critic = VCritic(s.state_dim, s.hidden, s.activation,
-                              s.n_agents if cfg.credit == "agent" else None).to(self.device)
+                              s.n_agents if cfg.credit == "agent" else None,
+                              s.critic_scale()).to(self.device)
         self.value_norm = ValueNorm().to(self.device) if cfg.value_norm else None
         self.actor_flat = [FlatParams(a) for a in self.actors]
         self.critic_flat = FlatParams(self.critic)

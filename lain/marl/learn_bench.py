@@ -70,10 +70,8 @@ def bench_learn(methods=("happo", "dhappo"), seeds=(0, 1, 2), steps: int | None 
     default setting alone, as Fig. 4's runs train, instead of the default policy.
     Returns {"bench", "machine", "settings", "references", "rows", "medians", "curves"}
     (curves: per "method/seed", the validation completion against env-steps)."""
-    import os
-    import platform
-
     from lain.evaluate import evaluate
+    from lain.machine import describe
     p = params or load_params()
     over = {"training.eval_every_updates": 1, "training.torch_threads": 1,
             "training.checkpoint_every_updates": 10 ** 6, **(overrides or {})}
@@ -129,6 +127,5 @@ def bench_learn(methods=("happo", "dhappo"), seeds=(0, 1, 2), steps: int | None 
                 f"{ev.episodes} episodes of seed {ev.validation_seed} every "
                 f"{cfg.eval_every_updates} update(s), "
                 f"{workers} run(s) at once")
-    machine = f"{platform.machine()}, {os.cpu_count()} cpu, load {os.getloadavg()[0]:.2f}"
-    return {"bench": "learn", "machine": machine, "settings": settings, "references": refs,
+    return {"bench": "learn", "machine": describe(), "settings": settings, "references": refs,
             "rows": rows, "medians": medians, "curves": curves}

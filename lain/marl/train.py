@@ -26,8 +26,9 @@ import pandas as pd
 import torch
 from tqdm.auto import tqdm
 
+from lain import deps
 from lain.atomic import write_csv
-from lain.config import Params, Scenario
+from lain.config import Params, Scenario, learner_params
 from lain.decisions import decision_dims
 from lain.marl.acting import decide_tasks
 from lain.marl.buffer import Rollout
@@ -51,27 +52,31 @@ RESUMABLE_KEYS = ("total_env_steps", "checkpoint_every_updates", "torch_threads"
 
 EnvFactory = Callable[[int], Any]      # update index -> a BatchedEnv-like object
 
-# The source a run's weights depend on besides its identity (the params): what training imports
-# from lain, as paths under lain/. The same list as the train stages' code deps in dvc.yaml
-# (tested), so that "same code" means the same to dvc and to a resumed run. config.py is not in
-# it: what it decides reaches a run through the params in its identity; nor is atomic.py, which
-# writes the files and decides nothing in them.
-TRAINING_CODE = ("marl", "env.py", "world.py", "channel.py", "energy.py", "auction.py",
-                 "assigners.py", "decisions.py", "decision_kernels.py", "experiments.py")
+# The source a run's weights depend on besides its identity (the params): the lain files the
+# train notebook runs (lain.deps.training_code, the train stages' code deps in dvc.yaml, tested),
+# so that "same code" means the same to dvc and to a resumed run. `TRAINING_CODE` (their paths)
+# is walked on first use (module __getattr__ below), not on every import of lain.marl.
+CODE_CHANGED = ("the fingerprint of the lain files the train notebook runs differs: "
+                "python -m lain.deps lists them")
 # What train() does with a checkpoint in out_dir it cannot simply continue (see train()).
 FOREIGN = ("raise", "restart")
 
 
-def code_fingerprint() -> str:
-    """sha256 over TRAINING_CODE's .py files (relative path and content, in sorted order)."""
-    root = Path(__file__).resolve().parents[1]
+def code_fingerprint(root: str | Path | None = None) -> str:
+    """sha256 over the training code's files (relative path and content, in sorted order), of
+    the repository at `root` (default: this one)."""
+    root = Path(root) if root is not None else deps.ROOT
     h = hashlib.sha256()
-    for rel in TRAINING_CODE:
-        path = root / rel
-        for f in (sorted(path.glob("*.py")) if path.is_dir() else [path]):
-            h.update(f.relative_to(root).as_posix().encode() + b"\0")
-            h.update(f.read_bytes() + b"\0")
+    for rel in deps.training_code(root):
+        h.update(rel.encode() + b"\0")
+        h.update((root / rel).read_bytes() + b"\0")
     return h.hexdigest()
+
+
+def __getattr__(name: str):
+    if name == "TRAINING_CODE":
+        return deps.training_code()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def resolve_device(name: str) -> torch.device:
@@ -151,6 +156,7 @@ class Runner:
                  scenarios: Sequence[Scenario] | None = None):
         if method not in METHODS:
             raise ValueError(f"method: must be one of {METHODS}, got {method!r}")
+        params = learner_params(params, method)          # this learner's own settings
         self.method, self.params, self.seed = method, params, seed
         self.scenarios = _check_scenarios(params, scenarios)
         self.cfg = cfg = params.training
@@ -164,7 +170,8 @@ class Runner:
                            cfg.hidden, cfg.activation, cfg.latent_dim, cfg.diffusion_steps,
                            cfg.actor_head, getattr(e, "n_areas", 0),   # only the shared
                            cfg.decision,                               # head needs n_areas
-                           cfg.observation if cfg.decision == "task" else "derived")
+                           cfg.observation if cfg.decision == "task" else "derived",
+                           cfg.input_scale, cfg.dest_inputs)
         # Network initialisation from the run's seed, without touching the process's RNG: every
         # later draw uses the run's own generators below, so nothing global is read or changed.
         with torch.random.fork_rng(devices=[]):
@@ -345,7 +352,7 @@ class Runner:
         except (KeyError, TypeError, ValueError) as exc:
             return f"{path}: incompatible checkpoint ({type(exc).__name__}: {exc})"
         if ck.get("code") != self.code:
-            return f"{path}: written by other training code ({', '.join(TRAINING_CODE)} changed)"
+            return f"{path}: written by other training code ({CODE_CHANGED})"
         if done >= now:
             return f"{path}: already at update {done} of the {now} asked for"
         if planned is None or done >= planned:
@@ -360,9 +367,8 @@ class Runner:
                 raise CheckpointError(f"{why}. Cannot resume: use another out_dir, or delete the "
                                       "checkpoint to start over.")
             if ck.get("code") != self.code:
-                warnings.warn(f"{path}: written by other training code (the fingerprint of "
-                              f"{', '.join(TRAINING_CODE)} under lain/ differs); resuming it "
-                              "anyway", stacklevel=3)
+                warnings.warn(f"{path}: written by other training code ({CODE_CHANGED}); "
+                              "resuming it anyway", stacklevel=3)
             self.algo.load_state_dict(ck["algo"])
             rng = ck["rng"]
             self.rng.bit_generator.state = rng["numpy"]
@@ -414,6 +420,9 @@ def train(method: str, params: Params, seed: int, out_dir: str | Path, *, progre
     """
     if foreign not in FOREIGN:
         raise ValueError(f"foreign: must be one of {FOREIGN}, got {foreign!r}")
+    if method not in METHODS:
+        raise ValueError(f"method: must be one of {METHODS}, got {method!r}")
+    params = learner_params(params, method)          # this learner's own settings
     cfg = params.training
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
