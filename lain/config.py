@@ -255,7 +255,8 @@ class Training(Strict):
     input_scale: Literal["linear", "log", "soft_log"] = "linear"
     # What the per-destination head scores a destination from besides the actor's features
     # (lain.marl.actors.DestHead): row = its row of the observation; row_task = that row and
-    # the task's size and time to deadline.
+    # the task's size and time to deadline. Per-task decisions only (the slot design has no
+    # per-destination head).
     dest_inputs: Literal["row", "row_task"] = "row"
     checkpoint_every_updates: int = Field(ge=1)
     eval_every_updates: int = Field(default=0, ge=0)   # validation curve every N updates; 0: none

@@ -99,8 +99,9 @@ def test_logits_match_the_torch_actors(params, method, activation):
     D, F = d.D, (obs.shape[-1] - 3 - 3 - d.U) // d.D
     got = np.empty_like(want)
     for u in range(d.U):
+        head = runner.algo.actors[0].obs_head        # its rows: F features, then the task's
         scratch = _scratch(d.E, obs.shape[-1], p.training.hidden, runner.algo.noise_dim,
-                           runner.algo.actors[0].obs_head.WIDTH, D, F)
+                           head.WIDTH, D, F + len(head.task))
         scratch[0][:] = fast["obs"][0][:, u]
         scratch[7][:] = 0.0
         logits = np.empty((d.E, D), np.float32)
