@@ -202,9 +202,9 @@ training:                     # HAPPO / D-HAPPO (model.md §10); HARL's HAPPO de
                               # MHz, +0.9 at 10,500 at 10 UAVs; the plateau +0.2 to +1.4 (ties). D-HAPPO's
                               # validation curves dip with it (up to 5 points): it keeps 1e-3
     dhappo: {credit: team}    # with the task in the head, at 6 UAVs: the plateau +0.7 +- 0.7 over its own
-                              # UAV's credit (+1.5 +- 1.0 over the earlier default), at 10,500 +0.8 +- 0.1.
-                              # Not measured at 8-10 UAVs, where HAPPO's team credit reached the same plateau
-                              # more slowly
+                              # UAV's credit (+1.5 +- 1.0 over the earlier default), at 10,500 +0.8 +- 0.1;
+                              # at 8 UAVs about -0.7 (two seeds). Kept for the six-UAV policy, which plays
+                              # 11 of the 15 points of Figs. 5-7
 
 evaluation:
   seed: 1000                  # test episodes (Figs. 5-7) are drawn from this seed: the same for every method
