@@ -34,7 +34,7 @@ from lain.env import RATE_REF, SIZE_REF, BatchedEnv, _layout
 
 __all__ = ["DEST_FEATURES", "PAPER_DEST_FEATURES", "OBSERVATIONS", "decision_layout",
            "paper_layout", "paper_state_layout", "layout_of", "decision_dims", "SlotDecisions",
-           "decide_slot", "INPUT_SCALES", "LOG_UNITS", "log_columns", "state_log_columns"]
+           "decide_slot", "LOG_UNITS", "log_columns", "state_log_columns"]
 
 # Per destination: usable; upload time at the share it would get, queue wait, compute time
 # (all / tau); slack left at that completion / tau; would be admitted now; energy (J); the
@@ -61,7 +61,6 @@ OBSERVATIONS = ("derived", "paper")
 # 'log' takes unit 1/100 (logarithmic over the whole observed range); 'soft_log' unit 1 (about
 # linear below the reference, logarithmic above it: it compresses only the long tails, e.g. of
 # queues).
-INPUT_SCALES = ("linear", "log", "soft_log")
 LOG_UNITS = {"log": 0.01, "soft_log": 1.0}
 # Per destination row, and in the task block, the positive raw quantities read on a log scale.
 _LOG_DEST = ("rate", "distance", "queue", "uploads", "cpu")

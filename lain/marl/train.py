@@ -421,9 +421,7 @@ def train(method: str, params: Params, seed: int, out_dir: str | Path, *, progre
     """
     if foreign not in FOREIGN:
         raise ValueError(f"foreign: must be one of {FOREIGN}, got {foreign!r}")
-    if method not in METHODS:
-        raise ValueError(f"method: must be one of {METHODS}, got {method!r}")
-    params = learner_params(params, method)          # this learner's own settings
+    params = learner_params(params, method)          # this learner's own settings (for cfg here)
     cfg = params.training
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
