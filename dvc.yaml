@@ -27,6 +27,7 @@ stages:
       - lain/energy.py
       - lain/experiments.py
       - lain/resolve.py
+      - lain/robustness.py
       - profile.yaml
     params:
       - params.yaml:
@@ -457,6 +458,110 @@ stages:
       - runs/evaluate_derived.ipynb
       - results/derived.csv
 
+  # D-HAPPO's robustness claim: the default policy's checkpoints and the rules on the test
+  # episodes of the default setting under each shift of params.yaml `robustness.shifts`
+  # (conditions no run trained on; runs/resolved/shifts.json), evaluation only.
+  evaluate_shifted:
+    cmd: >-
+      papermill notebooks/claim_runs.ipynb runs/evaluate_shifted.ipynb -k python3 --engine lain
+      --cwd . --log-level ERROR -p profile ${profile} -p runs shifted -p require_checkpoints True
+      -p out results/shifted.csv
+    deps:
+      - runs/resolved/shifts.json
+      - runs/resolved/sections/baselines.json
+      - runs/resolved/sections/evaluation.json
+      - runs/resolved/sections/experiments.json
+      - notebooks/claim_runs.ipynb
+      - lain/__init__.py
+      - lain/assigners.py
+      - lain/atomic.py
+      - lain/auction.py
+      - lain/baselines.py
+      - lain/channel.py
+      - lain/claim_runs.py
+      - lain/config.py
+      - lain/decision_kernels.py
+      - lain/decisions.py
+      - lain/deps.py
+      - lain/energy.py
+      - lain/env.py
+      - lain/evaluate.py
+      - lain/experiments.py
+      - lain/marl/__init__.py
+      - lain/marl/acting.py
+      - lain/marl/actors.py
+      - lain/marl/buffer.py
+      - lain/marl/checkpoint.py
+      - lain/marl/critic.py
+      - lain/marl/fast.py
+      - lain/marl/flat.py
+      - lain/marl/happo.py
+      - lain/marl/latent.py
+      - lain/marl/policy.py
+      - lain/marl/tanh.py
+      - lain/marl/train.py
+      - lain/methods.py
+      - lain/obs_rule.py
+      - lain/robustness.py
+      - lain/world.py
+      - models/happo/default
+      - models/dhappo/default
+    outs:
+      - runs/evaluate_shifted.ipynb
+      - results/shifted.csv
+
+  # D-HAPPO's decision-diversity claim: the default policy's checkpoints on the default
+  # setting's test episodes, each decision's action entropy (D-HAPPO: the mixture over latents)
+  # and the latent's mutual information with the action (lain.marl.latent).
+  diversity:
+    cmd: >-
+      papermill notebooks/claim_runs.ipynb runs/diversity.ipynb -k python3 --engine lain
+      --cwd . --log-level ERROR -p profile ${profile} -p runs diversity -p require_checkpoints True
+      -p out results/diversity.csv
+    deps:
+      - runs/resolved/settings/default.json
+      - runs/resolved/sections/diversity.json
+      - runs/resolved/sections/evaluation.json
+      - runs/resolved/sections/experiments.json
+      - notebooks/claim_runs.ipynb
+      - lain/__init__.py
+      - lain/assigners.py
+      - lain/atomic.py
+      - lain/auction.py
+      - lain/baselines.py
+      - lain/channel.py
+      - lain/claim_runs.py
+      - lain/config.py
+      - lain/decision_kernels.py
+      - lain/decisions.py
+      - lain/deps.py
+      - lain/energy.py
+      - lain/env.py
+      - lain/evaluate.py
+      - lain/experiments.py
+      - lain/marl/__init__.py
+      - lain/marl/acting.py
+      - lain/marl/actors.py
+      - lain/marl/buffer.py
+      - lain/marl/checkpoint.py
+      - lain/marl/critic.py
+      - lain/marl/fast.py
+      - lain/marl/flat.py
+      - lain/marl/happo.py
+      - lain/marl/latent.py
+      - lain/marl/policy.py
+      - lain/marl/tanh.py
+      - lain/marl/train.py
+      - lain/methods.py
+      - lain/obs_rule.py
+      - lain/robustness.py
+      - lain/world.py
+      - models/happo/default
+      - models/dhappo/default
+    outs:
+      - runs/diversity.ipynb
+      - results/diversity.csv
+
   fig4:
     cmd: >-
       papermill notebooks/fig4.ipynb runs/fig4.ipynb -k python3 --engine lain --cwd .
@@ -610,6 +715,8 @@ stages:
       - results/fig7
       - results/fig4.csv
       - results/derived.csv
+      - results/shifted.csv
+      - results/diversity.csv
       - models/happo
       - models/dhappo
       - models/fig4

@@ -181,6 +181,10 @@ training:                     # HAPPO / D-HAPPO (model.md §10); HARL's HAPPO de
   activation: tanh            # model.md §10
   latent_dim: 32              # model.md §10
   diffusion_steps: 5          # model.md §10: K
+  latent_share: decision      # model.md §10: a latent z_K per decision (the paper's), or shared by an agent's
+                              # decisions in a slot (agent) or by the team's (team). On validation the shared
+                              # ones tie or trail: -0.5 +- 0.3 (team) and -0.6 +- 0.3 (agent) at the plateau at
+                              # 6 UAVs, -0.4 +- 1.2 and +0.3 +- 2.9 at 8 (docs/learners.md, "A latent shared")
   diffusion_loss_weight: 0.01 # model.md §10: small auxiliary weight (0 allowed) of L_diff (Eq. 40), whose target
                               # is the latent the action was decoded from, weighted by positive advantage
   max_grad_norm: 10.0         # HARL default
@@ -260,6 +264,22 @@ experiments:                  # what the pipeline trains (lain/experiments.py)
     lat_16: {panel: latent_dim, overrides: {training.latent_dim: 16}}
     lat_64: {panel: latent_dim, overrides: {training.latent_dim: 64}}
     lat_128: {panel: latent_dim, overrides: {training.latent_dim: 128}}
+
+robustness:                   # D-HAPPO's "robustness under uncertainties" (model.md §11): the default
+                              # policy's checkpoints played, untrained on them, on the test episodes of
+                              # the default setting shifted so (evaluate_shifted; lain/robustness.py).
+                              # None may be a scenario any run trains on (an error names the shift)
+  shifts:
+    load_x1.3: {arrival_rate_factor: 1.3}   # every area's lambda_m x1.3 (24 -> 31.2 tasks per slot):
+                              # no run trains on another arrival rate
+    bandwidth_x0.7: {bandwidth_factor: 0.7} # B x0.7 (10 -> 7 MHz): between the six-UAV policy's
+                              # trained 6 and 10 MHz (Fig. 7's values)
+    layout_rot90: {rotate_deg: 90}          # the task areas and stations rotated 90 degrees about the
+                              # region's centre: every distance between them the same, every position new
+
+diversity:                    # D-HAPPO's "more diverse decision-making" (model.md §11; the diversity stage)
+  latent_draws: 32            # latents z drawn per decision for D-HAPPO's mixture over z (HAPPO: none)
+  seed: 0                     # the seed of those draws
 
 profiles:                     # dotted overrides; `make repro PROFILE=smoke` selects one
   smoke:                      # CI: the whole pipeline in minutes; its numbers show that the stages run, not what they find

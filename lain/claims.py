@@ -19,6 +19,11 @@ Margins are the paper's, as it states them: "+10%", "> 8%", "+6%" are relative g
 seed, the ratio of the means on the same episodes, minus 1); "> 90% (HAPPO ~85%)" asks D-HAPPO
 above 90% and 5 points over HAPPO. A claim of several parts holds only if every part does; its
 verdict is the first found of: not confirmed, not comparable, tie, not resolved, confirmed.
+
+D-HAPPO's qualitative claims (`dhappo_claims`: robustness, learning stability, decision
+diversity; margin 0 against HAPPO) follow the same rule: a drop under a shift and an action
+entropy paired by training seed, a spread over seeds paired by trained policy (its unit:
+the policies, each trained independently; model.md §11).
 """
 from __future__ import annotations
 
@@ -708,6 +713,201 @@ def observation_table(results: dict[str, pd.DataFrame], derived: pd.DataFrame | 
             row[f"{name}: verdict"] = verdict
         rows.append(row)
     return pd.DataFrame(rows)
+
+
+# --- D-HAPPO's qualitative claims: robustness, learning stability, decision diversity ---------
+# The paper's words (Sec. I and V) and how each is measured (model.md §11).
+ROBUSTNESS = ("Robustness: D-HAPPO's drop under unseen conditions below HAPPO's",
+              "improves robustness under uncertainties")
+STABILITY = ("Learning stability: D-HAPPO's spread over seeds below HAPPO's",
+             "learning stability")
+DIVERSITY = ("Decision diversity: D-HAPPO's action entropy above HAPPO's",
+             "more diverse decision-making")
+NATS = Unit(1, " nats", 3)              # an entropy or a mutual information, per decision
+OF_LEVEL = Unit(100, "%", 2)            # a spread over seeds, relative to the policy's level
+# robustness_table's columns: (label, metric, unit, relative)
+SHIFT_TABLE_METRICS = (("completion", "completion_ratio", PTS, False),
+                       ("latency", "avg_latency_s", SEC, False),
+                       ("energy efficiency", "energy_efficiency_bit_per_j", REL, True))
+
+
+def default_setting(results: dict[str, pd.DataFrame]) -> pd.DataFrame | None:
+    """The default setting's rows (its test episodes), from the first sweep that holds it."""
+    for df in results.values():
+        if df is not None and "setting" in df and (df.setting == "default").any():
+            return df[df.setting == "default"]
+    return None
+
+
+def _per_seed(d: pd.DataFrame, other: pd.DataFrame, metric: str) -> pd.Series:
+    """`d` minus `other` on the same episodes, one value per training seed of `d` that pairs
+    (paired_units seed by seed), indexed by the seed."""
+    out = {}
+    for seed in sorted(d.train_seed.dropna().unique()) if _has_seed(d) else []:
+        units = paired_units(d[d.train_seed == seed], other[other.train_seed == seed], metric)
+        if units.size:
+            out[int(seed)] = float(units[0])
+    return pd.Series(out, dtype=float)
+
+
+def _shift_names(shifted: pd.DataFrame) -> list[str]:
+    return list(dict.fromkeys(shifted["shift"])) if "shift" in shifted else []
+
+
+def shift_drop_part(default: pd.DataFrame, shifted: pd.DataFrame, shift: str) -> tuple[Part, str]:
+    """One shift: each learner's drop (default minus shifted completion, seed s on the same test
+    episodes), and D-HAPPO's drop minus HAPPO's, paired by seed, below 0 (a smaller drop).
+    Returns the part and the `ours` text."""
+    c = "completion_ratio"
+    here = shifted[shifted["shift"] == shift]
+    drops = {m: _per_seed(_rows(default, m), _rows(here, m), c) for m in ("dhappo", "happo")}
+    gone = [LABELS[m] for m, s in drops.items() if s.empty]
+    if gone:
+        return missing(shift, f"{' and '.join(gone)} at the default setting and under it"), \
+            f"{shift}: n/a"
+    diff = (drops["dhappo"] - drops["happo"]).dropna()
+    part = Part(shift, *judge(Interval.of(diff), 0.0, "below", PTS, "seed pairs"))
+    return part, (f"{shift} {PTS.pm(Interval.of(drops['dhappo']), True)} vs "
+                  f"{PTS.pm(Interval.of(drops['happo']), True)}")
+
+
+def robustness_claim(results: dict[str, pd.DataFrame], shifted: pd.DataFrame | None) -> Claim:
+    """D-HAPPO's completion drops less than HAPPO's under every shift of `robustness.shifts`
+    (results/shifted.csv: the default policy's checkpoints on shifted conditions no run trained
+    on), each drop against the default setting's own results on the same test episodes."""
+    default = default_setting(results)
+    if default is None:
+        return _missing_claim(*ROBUSTNESS, "the default setting's results")
+    if shifted is None or shifted.empty or not _shift_names(shifted):
+        return _missing_claim(*ROBUSTNESS, "the shifted runs (results/shifted.csv)")
+    judged = [shift_drop_part(default, shifted, s) for s in _shift_names(shifted)]
+    return _claim(*ROBUSTNESS, "drop, D-HAPPO vs HAPPO: " + "; ".join(o for _, o in judged),
+                  [p for p, _ in judged],
+                  "drop = default minus shifted completion, seed s on the same test episodes; "
+                  "judged: D-HAPPO's drop minus HAPPO's, paired by seed, below 0; every shift "
+                  "must hold")
+
+
+def robustness_table(results: dict[str, pd.DataFrame], shifted: pd.DataFrame | None
+                     ) -> pd.DataFrame:
+    """Per shift and method: shifted minus default on the same test episodes, for completion
+    (points), latency (s) and energy efficiency (relative), mean ± 95% interval over training
+    seeds (a learner) or episodes (a rule). Empty without either input."""
+    default = default_setting(results)
+    if default is None or shifted is None or shifted.empty:
+        return pd.DataFrame()
+    rows = []
+    for shift in _shift_names(shifted):
+        here = shifted[shifted["shift"] == shift]
+        for method in dict.fromkeys(here.method):
+            row = {"shift": shift, "method": method}
+            for label, metric, unit, relative in SHIFT_TABLE_METRICS:
+                iv = paired(_rows(here, method), _rows(default, method), metric, relative)
+                row[label] = unit.pm(iv, True)
+            rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def curve_spread(curves: list[pd.DataFrame]) -> tuple[float, float]:
+    """(the SD over seeds of the final level, the mean over the validations after the first of
+    the SD over seeds at each): NaNs with fewer than two seeds. The first validation is the
+    untrained policy, whose spread is the initialisation's, not learning's; the curves are
+    aligned by validation index (the seeds of one policy validate at the same env-steps)."""
+    runs = [c for c in curves if CURVE_Y in c and len(c) > 1]
+    if len(runs) < 2:
+        return float("nan"), float("nan")
+    finals = [final_level(c) for c in runs]
+    length = min(len(c) for c in runs)
+    ys = np.stack([c[CURVE_Y].to_numpy(float)[1:length] for c in runs])
+    return float(np.std(finals, ddof=1)), float(np.std(ys, axis=0, ddof=1).mean())
+
+
+def stability_table(groups: dict[tuple[str, str], list[pd.DataFrame]]) -> pd.DataFrame:
+    """Per trained policy with both learners' curves: each learner's spreads (curve_spread) and
+    the policy's level (the mean of the two learners' mean final levels), and D-HAPPO's spread
+    minus HAPPO's relative to that level."""
+    rows = []
+    for policy in dict.fromkeys(p for _, p in groups):
+        d, h = groups.get(("dhappo", policy)) or [], groups.get(("happo", policy)) or []
+        if not d or not h:
+            continue
+        (fd, cd), (fh, ch) = curve_spread(d), curve_spread(h)
+        lvl = abs(np.mean([Interval.of([final_level(c) for c in g]).mean for g in (d, h)]))
+        rows.append({"policy": policy, "seeds": min(len(d), len(h)), "level": lvl,
+                     "dhappo final sd": fd, "happo final sd": fh,
+                     "dhappo curve sd": cd, "happo curve sd": ch,
+                     "final: dhappo - happo": (fd - fh) / lvl if lvl else float("nan"),
+                     "curve: dhappo - happo": (cd - ch) / lvl if lvl else float("nan")})
+    return pd.DataFrame(rows)
+
+
+def _spread_part(table: pd.DataFrame, column: str, name: str) -> Part:
+    values = table[column].dropna() if column in table else pd.Series(dtype=float)
+    if values.size < 2:
+        return Part(name, NOT_COMPARABLE,
+                    f"{values.size} trained polic{'y' if values.size == 1 else 'ies'} with two "
+                    "training seeds or more of both learners: no interval over policies")
+    return Part(name, *judge(Interval.of(values, "policies"), 0.0, "below", OF_LEVEL,
+                             "policies"))
+
+
+def stability_claim(groups: dict[tuple[str, str], list[pd.DataFrame]]) -> Claim:
+    """D-HAPPO's validation curves spread less over training seeds than HAPPO's, at the trained
+    policies (lain.results.policy_curves): the final level's SD and the curve's mean SD, each
+    D-HAPPO's minus HAPPO's relative to the policy's level, interval over the policies (each
+    trained independently, its spreads from its own seeds)."""
+    table = stability_table(groups)
+    if table.empty:
+        return _missing_claim(*STABILITY, "training curves of both learners at any policy")
+    parts = [_spread_part(table, "final: dhappo - happo", "final level's SD / level"),
+             _spread_part(table, "curve: dhappo - happo", "curve's mean SD / level")]
+    means = {k: Interval.of(table[k], "policies") for k in ("final: dhappo - happo",
+                                                             "curve: dhappo - happo")}
+    ours = (f"D-HAPPO - HAPPO, SD over seeds / level: final "
+            f"{OF_LEVEL.pm(means['final: dhappo - happo'], True)}, curve "
+            f"{OF_LEVEL.pm(means['curve: dhappo - happo'], True)} ({len(table)} policies)")
+    return _claim(*STABILITY, ours, parts,
+                  "SD over training seeds of the final level (mean of the last fifth of the "
+                  "validations) and, averaged over the validations after the untrained one, of "
+                  "the validation reward; the level = the mean of both learners' finals (reward "
+                  "scales differ between policies); judged below 0, every part must hold")
+
+
+def _div_by_seed(div: pd.DataFrame, method: str, column: str = "entropy") -> pd.Series:
+    d = div[div.method == method].dropna(subset=[column])
+    return d.set_index(d.train_seed.astype(int))[column]
+
+
+def diversity_claim(div: pd.DataFrame | None) -> Claim:
+    """D-HAPPO's per-decision action entropy on the default setting's test episodes (its
+    mixture over latents; lain.results.evaluate_diversity) above HAPPO's, paired by training
+    seed; the latent's own part, I(a; z | o), shown beside it."""
+    if div is None or div.empty:
+        return _missing_claim(*DIVERSITY, "the diversity measure (results/diversity.csv)")
+    d, h = _div_by_seed(div, "dhappo"), _div_by_seed(div, "happo")
+    if d.empty or h.empty:
+        gone = [LABELS[m] for m, s in (("dhappo", d), ("happo", h)) if s.empty]
+        return _missing_claim(*DIVERSITY, f"{' and '.join(gone)} in results/diversity.csv")
+    diff = (d - h).dropna()
+    part = Part("entropy higher (paired by seed)",
+                *judge(Interval.of(diff), 0.0, "above", NATS, "seed pairs"))
+    mi = Interval.of(_div_by_seed(div, "dhappo", "mutual_information"))
+    ours = (f"{NATS.pm(Interval.of(d))} vs {NATS.pm(Interval.of(h))} per decision; "
+            f"the latent's I(a; z | o) {NATS.pm(mi)}")
+    return _claim(*DIVERSITY, ours, [part],
+                  "entropy of the policy's distribution over destinations at each decision the "
+                  "deterministic policy makes on the test episodes (D-HAPPO: the mixture over "
+                  "latents), mean per decision")
+
+
+def dhappo_claims(results: dict[str, pd.DataFrame], shifted: pd.DataFrame | None,
+                  groups: dict[tuple[str, str], list[pd.DataFrame]],
+                  diversity: pd.DataFrame | None) -> list[Claim]:
+    """The three qualitative claims: robustness (results/shifted.csv against the default
+    setting's results), learning stability (every trained policy's curves,
+    lain.results.policy_curves), decision diversity (results/diversity.csv)."""
+    return [robustness_claim(results, shifted), stability_claim(groups),
+            diversity_claim(diversity)]
 
 
 def claims_table(claims: list[Claim]) -> pd.DataFrame:

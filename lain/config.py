@@ -226,6 +226,12 @@ class Training(Strict):
     activation: Literal["tanh", "relu", "sigmoid", "selu", "leaky_relu"]
     latent_dim: int = Field(ge=1)
     diffusion_steps: int = Field(ge=1)
+    # Which decisions one diffusion latent z_K serves (model.md §10): decision = a fresh draw
+    # for every decision; agent = one per agent per slot, shared by that agent's decisions in
+    # the slot; team = one per slot, shared by every agent's decisions. A latent drawn afresh
+    # per decision makes a mixture of categoricals, itself a categorical; a shared one can
+    # correlate the decisions it serves.
+    latent_share: Literal["decision", "agent", "team"] = "decision"
     diffusion_loss_weight: float = Field(ge=0)
     max_grad_norm: float = Field(gt=0)
     huber_delta: float = Field(gt=0)
@@ -338,12 +344,43 @@ class Experiments(Strict):
         return self
 
 
+class Shift(Strict):
+    """One evaluation-only change of the default scenario (model.md §11, the robustness claim):
+    every area's arrival rate and the bandwidth times a factor, and the layout (task areas and
+    stations) rotated about the region's centre. Played by checkpoints trained without it."""
+    arrival_rate_factor: float = Field(default=1.0, gt=0)
+    bandwidth_factor: float = Field(default=1.0, gt=0)
+    rotate_deg: float = 0.0
+
+    @model_validator(mode="after")
+    def _changes_something(self) -> "Shift":
+        if (self.arrival_rate_factor, self.bandwidth_factor, self.rotate_deg % 360) == (1, 1, 0):
+            raise ValueError("changes nothing: set arrival_rate_factor, bandwidth_factor (not "
+                             "1) or rotate_deg (not a multiple of 360)")
+        return self
+
+
+class Robustness(Strict):
+    """The shifted conditions the default policy's checkpoints are played on (lain.robustness);
+    none may be a scenario any run trains on (checked there)."""
+    shifts: dict[str, Shift] = Field(default_factory=dict)
+
+
+class Diversity(Strict):
+    """The decision-diversity measure (lain.marl.latent.policy_diversity): latents drawn per
+    decision for D-HAPPO's mixture, and the seed of those draws."""
+    latent_draws: int = Field(default=32, ge=1)
+    seed: int = Field(default=0, ge=0)
+
+
 class Params(Strict):
     scenario: Scenario
     baselines: Baselines
     training: Training
     evaluation: Evaluation
     experiments: Experiments
+    robustness: Robustness = Field(default_factory=Robustness)
+    diversity: Diversity = Field(default_factory=Diversity)
     sweeps: dict[str, Sweep] = Field(default_factory=dict)
     profiles: dict[str, dict[str, Any]] = Field(default_factory=dict)
 
@@ -376,8 +413,10 @@ def _dotted(loc: tuple[Any, ...]) -> str:
 def _model_at(model: type[BaseModel], loc: tuple[Any, ...]) -> type[BaseModel] | None:
     """The pydantic model that owns the field at `loc` (for listing allowed keys)."""
     cur: Any = model
+    keyed = False                        # the part before was a dict of models: this is its key
     for part in loc:
-        if isinstance(part, int):
+        if isinstance(part, int) or keyed:
+            keyed = False
             continue
         field = getattr(cur, "model_fields", {}).get(part)
         if field is None:
@@ -387,7 +426,7 @@ def _model_at(model: type[BaseModel], loc: tuple[Any, ...]) -> type[BaseModel] |
         cand = [a for a in (ann, *args) if isinstance(a, type) and issubclass(a, BaseModel)]
         if not cand:
             return None
-        cur = cand[0]
+        cur, keyed = cand[0], getattr(ann, "__origin__", None) is dict
     return cur
 
 

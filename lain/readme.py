@@ -144,9 +144,18 @@ def _claims_count(table: pd.DataFrame) -> str:
     return f"**The paper's claims** (table below): {said}, of {len(table)}."
 
 
+def _qualitative_count(table: pd.DataFrame) -> str:
+    counts = table.verdict.value_counts()
+    said = ", ".join(f"{counts[v]} {v}" for v in cl.PRECEDENCE[::-1] if v in counts)
+    return ("**D-HAPPO's robustness, learning stability and decision diversity** (rows of "
+            f"figures/claims.md): {said}.")
+
+
 def results_block(params: Params, profile: str, results: dict[str, pd.DataFrame],
-                  table: pd.DataFrame) -> str:
-    """The README's Results numbers as bullets, then the claims table (markdown)."""
+                  table: pd.DataFrame, qualitative: pd.DataFrame | None = None) -> str:
+    """The README's Results numbers as bullets, then the claims table (markdown): the claims
+    of Figs. 4-7; D-HAPPO's qualitative claims (`qualitative`, in figures/claims.md) are one
+    line before it, the README kept short."""
     ev, seeds = params.evaluation, params.experiments.seeds
     lines = [SOURCE, "",
              f"Profile `{profile}`: {len(seeds)} training seed{'s' * (len(seeds) != 1)}, "
@@ -166,6 +175,8 @@ def results_block(params: Params, profile: str, results: dict[str, pd.DataFrame]
     diffs = point_differences(results)
     if not diffs.empty:
         lines.append(f"- {_across_points(diffs)}")
+    if qualitative is not None and not qualitative.empty:
+        lines.append(f"- {_qualitative_count(qualitative)}")
     lines += [f"- {_claims_count(table)}", "", markdown_table(table), ""]
     return "\n".join(lines)
 
@@ -180,12 +191,45 @@ class Report:
     results: dict
     claims_md: str
     block: str
+    robustness: pd.DataFrame | None = None       # D-HAPPO's qualitative claims' tables
+    stability: pd.DataFrame | None = None
+    diversity: pd.DataFrame | None = None
+
+
+def _qualitative_markdown(robustness: pd.DataFrame | None, stability: pd.DataFrame | None,
+                         diversity: pd.DataFrame | None) -> str:
+    """The inputs of D-HAPPO's qualitative claims, as tables (each left out where empty)."""
+    out = []
+    if robustness is not None and not robustness.empty:
+        out.append("Robustness: the default policy's checkpoints and the rules on the test "
+                   "episodes of the default setting shifted (params.yaml `robustness.shifts`, "
+                   "conditions no run trained on), minus the default setting on the same "
+                   "episodes: completion in points, latency in s, energy efficiency relative; "
+                   "mean ± 95% interval over training seeds (a learner) or episodes (a rule)."
+                   "\n\n" + pipe_table(robustness))
+    if stability is not None and not stability.empty:
+        out.append("Learning stability, per trained policy: the SD over training seeds of the "
+                   "final validation reward and the mean SD over the curve's validations after "
+                   "the untrained one; the last two columns are D-HAPPO's minus HAPPO's, "
+                   "relative to the policy's level (the mean of both learners' finals).\n\n"
+                   + pipe_table(stability, floatfmt=".4g"))
+    if diversity is not None and not diversity.empty:
+        out.append("Decision diversity at the default setting (test episodes, the deterministic "
+                   "policy's play): per decision the entropy of the policy's distribution over "
+                   "destinations (D-HAPPO: the mixture over `draws` latents) and the latent's "
+                   "mutual information with the action, in nats; `tv_deterministic` and "
+                   "`argmax_flips`: how far a drawn latent moves the distribution from z = 0's "
+                   "(lain.marl.latent).\n\n" + pipe_table(diversity, floatfmt=".4g"))
+    return "".join(f"\n{part}\n" for part in out)
 
 
 def claims_markdown(profile: str, table: pd.DataFrame, flat: pd.DataFrame,
-                    learners: pd.DataFrame, observations: pd.DataFrame | None = None) -> str:
-    """figures/claims.md: the claims, the budget's flattening check, the learners table, and
-    the learners under either observation at the default setting."""
+                    learners: pd.DataFrame, observations: pd.DataFrame | None = None,
+                    robustness: pd.DataFrame | None = None, stability: pd.DataFrame | None = None,
+                    diversity: pd.DataFrame | None = None) -> str:
+    """figures/claims.md: the claims, the budget's flattening check, the learners table, the
+    learners under either observation at the default setting, and the inputs of D-HAPPO's
+    qualitative claims (robustness, stability, diversity)."""
     yardsticks = ", ".join(label(m) for m in cl.YARDSTICKS)
     return (
         f"Profile `{profile}`.\n\n" + pipe_table(table) + "\n\n"
@@ -221,24 +265,33 @@ def claims_markdown(profile: str, table: pd.DataFrame, flat: pd.DataFrame,
            "and trained the same way on the derived per-task features (`-derived`: the upload "
            "at the share, slack, admissibility, energy per destination, what obs-rule reads); "
            "completion in points, paired differences over training seeds, each with its verdict "
-           "against 0.\n\n" + pipe_table(observations) + "\n"))
+           "against 0.\n\n" + pipe_table(observations) + "\n")
+        + _qualitative_markdown(robustness, stability, diversity))
 
 
 def build(params: Params, profile: str, results_dir: str | Path = "results",
           models_dir: str | Path = "models") -> Report:
     """Everything the report stage writes, from results/ and the curves in models/."""
-    from lain.results import (curve_groups, derived_results, fig4_results, policy_curves,
-                              sweep_results)
+    from lain.results import (curve_groups, derived_results, diversity_results, fig4_results,
+                              policy_curves, shifted_results, sweep_results)
     results = {s: sweep_results(params, s, results_dir) for s in params.sweeps}
     curves, panels = curve_groups(params, models_dir)
     table = cl.claims_table(cl.sweep_claims(results)
                             + cl.curve_claims(curves, panels, fig4_results(results_dir)))
-    flat = cl.budget_check(policy_curves(params, models_dir))
+    groups = policy_curves(params, models_dir)
+    shifted, diversity = shifted_results(results_dir), diversity_results(results_dir)
+    qualitative = cl.claims_table(cl.dhappo_claims(results, shifted, groups, diversity))
+    every = pd.concat([table, qualitative], ignore_index=True)
+    flat = cl.budget_check(groups)
     learners = cl.learners_table(results)
     observations = cl.observation_table(results, derived_results(results_dir))
-    return Report(table, flat, learners, observations, results,
-                  claims_markdown(profile, table, flat, learners, observations),
-                  results_block(params, profile, results, table))
+    robustness = cl.robustness_table(results, shifted)
+    stability = cl.stability_table(groups)
+    return Report(every, flat, learners, observations, results,
+                  claims_markdown(profile, every, flat, learners, observations, robustness,
+                                  stability, diversity),
+                  results_block(params, profile, results, table, qualitative),
+                  robustness, stability, diversity)
 
 
 # --- the README ----------------------------------------------------------------------------------

@@ -6,7 +6,7 @@ before any later stage removes its outputs. Otherwise OUT_DIR gets the resolved 
 
     params.json              everything (a record for people; no stage depends on it)
     sections/<name>.json     one top-level section: scenario, training, baselines, evaluation,
-                             experiments
+                             experiments, diversity
     sweeps/<sweep>.json      one sweep's definition (its figure depends on it)
     settings/<setting>.json  scenario and training of one setting (its evaluate stages)
     policies/<policy>.json   what one policy's train stages read: the validation scenario,
@@ -15,6 +15,8 @@ before any later stage removes its outputs. Otherwise OUT_DIR gets the resolved 
                              the default setting alone), with seeds
     derived.json             the same for the runs on the derived features (train_derived)
     points/<point>.json      one sweep point: sweep, setting, x, policy (its evaluate stage)
+    shifts.json              each robustness shift and the default scenario under it
+                             (evaluate_shifted); a shift that is a trained scenario stops here
 
 A file whose content does not change keeps its hash, so changing one sweep value reruns only
 the new point's train and evaluate stages, the stages that read that sweep, and the report.
@@ -39,8 +41,9 @@ from lain.config import ConfigError, Params, load_params
 from lain.experiments import (derived_params, fig4_runs, points, policies, policy_params,
                               policy_settings, profile_content, setting_params, settings,
                               training_scenarios, variant_params, write_profile)
+from lain.robustness import shift_names, shifted_params
 
-SECTIONS = ("scenario", "training", "baselines", "evaluation", "experiments")
+SECTIONS = ("scenario", "training", "baselines", "evaluation", "experiments", "diversity")
 
 
 def _dump(obj) -> str:
@@ -68,7 +71,15 @@ def resolved_files(params: Params) -> dict[str, str]:
     files["derived.json"] = _dump({**_policy_record(params, "default", derived_params(params)),
                                    "seeds": seeds})
     files.update({f"points/{name}.json": _dump(point) for name, point in points(params).items()})
+    files["shifts.json"] = _dump(_shift_records(params))
     return files
+
+
+def _shift_records(params: Params) -> dict:
+    """What evaluate_shifted reads: each shift and the default scenario under it."""
+    return {name: {"shift": params.robustness.shifts[name].model_dump(mode="json"),
+                   "scenario": shifted_params(params, name).scenario.model_dump(mode="json")}
+            for name in shift_names(params)}
 
 
 def _policy_record(params: Params, policy: str, run_params: Params) -> dict:

@@ -1,11 +1,12 @@
 """The runs' results: each evaluate stage's evaluation, and the runs and results read back.
 
-Evaluating (evaluate_point, evaluate_fig4, evaluate_derived: trained checkpoints played on the
-test episodes beside the baselines) and reading back (validation curves, results/ CSVs) live
-here, apart from the grid in lain.experiments: training reads the grid, and so runs none of
-the evaluation (a change to lain.methods or lain.evaluate does not touch the train stages).
-The evaluation is imported inside the functions: reading curves or CSVs (the report) pays for
-neither torch nor the compiled kernels.
+Evaluating (evaluate_point, evaluate_fig4, evaluate_derived: trained checkpoints played on
+the test episodes beside the baselines; D-HAPPO's qualitative claims' runs are lain.claim_runs)
+and reading back (validation curves, results/ CSVs) live here, apart from the grid in
+lain.experiments: training reads the grid, and so runs none of the evaluation (a change to
+lain.methods or lain.evaluate does not touch the train stages). The evaluation is imported
+inside the functions: reading curves or CSVs (the report) pays for neither torch nor the
+compiled kernels.
 """
 from __future__ import annotations
 
@@ -179,6 +180,27 @@ def evaluate_derived(params: Params, models_dir: str | Path = MODELS,
         return pd.DataFrame(columns=["method", "train_seed", "env", "episode",
                                      "completion_ratio"])
     return pd.concat(frames, ignore_index=True)
+
+
+# What D-HAPPO's qualitative claims read (lain.claim_runs writes them: the evaluate_shifted
+# and diversity stages).
+SHIFTED_RESULTS = "shifted.csv"
+DIVERSITY_RESULTS = "diversity.csv"
+
+
+def _read(results_dir: str | Path, name: str):
+    f = Path(results_dir) / name
+    return pd.read_csv(f) if f.exists() else None
+
+
+def shifted_results(results_dir: str | Path = "results"):
+    """results/shifted.csv (the evaluate_shifted stage), or None where it is absent."""
+    return _read(results_dir, SHIFTED_RESULTS)
+
+
+def diversity_results(results_dir: str | Path = "results"):
+    """results/diversity.csv (the diversity stage), or None where it is absent."""
+    return _read(results_dir, DIVERSITY_RESULTS)
 
 
 def derived_results(results_dir: str | Path = "results"):

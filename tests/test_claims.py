@@ -586,3 +586,160 @@ def test_fig4a_in_the_default_profile_judges_tanh_and_relu_against_the_other_thr
     close = {**ok, "act_leaky_relu": [108, 110, 106]}     # as good as ReLU: not the two best
     c = fig4_claim(close, {"activation": act}, "Fig. 4a")
     assert c.verdict == "tie" and "act_leaky_relu" in c.reason
+
+
+# --- D-HAPPO's qualitative claims: robustness, learning stability, decision diversity -----------
+DEFAULT_C = [0.90, 0.91, 0.89]                  # each learner's completion per seed, unshifted
+
+
+def shifted_runs(drops, shift="load_x1.3"):
+    """Rows as results/shifted.csv holds them: each learner's completion per seed under `shift`,
+    its default completion minus `drops` (method -> per-seed drops), and a rule."""
+    d = point(6, {m: [c - x for c, x in zip(DEFAULT_C, v)] for m, v in drops.items()}
+              | {"lb-rbo": 0.6})
+    return d.drop(columns="x").assign(shift=shift)
+
+
+DEFAULT_RESULTS = {"fig5": point(6, {"dhappo": DEFAULT_C, "happo": DEFAULT_C, "lb-rbo": 0.7})
+                   .assign(setting="default")}
+
+
+@pytest.mark.parametrize("dhappo, happo, verdict", [
+    ([.05, .04, .06], [.10, .10, .11], "confirmed"),       # -0.05 ± 0.025: a smaller drop
+    ([.05, .10, .06], [.10, .05, .06], "tie"),             # 0 ± 0.06: covers 0
+    ([.10, .11, .09], [.05, .05, .04], "not confirmed"),   # D-HAPPO drops more
+])
+def test_robustness_reads_dhappos_drop_minus_happos_by_seed(dhappo, happo, verdict):
+    c = cl.robustness_claim(DEFAULT_RESULTS, shifted_runs({"dhappo": dhappo, "happo": happo}))
+    assert c.claim == cl.ROBUSTNESS[0] and c.verdict == verdict, c.reason
+    assert c.reason.startswith("load_x1.3: 95% interval")
+    mean = lambda v: 100 * np.mean(v)                                    # noqa: E731
+    assert f"load_x1.3 {mean(dhappo):+.1f} ±" in c.ours and f"vs {mean(happo):+.1f} ±" in c.ours
+
+
+def test_robustness_must_hold_under_every_shift():
+    good = shifted_runs({"dhappo": [.05, .04, .06], "happo": [.10, .10, .11]})
+    even = shifted_runs({"dhappo": [.05, .10, .06], "happo": [.10, .05, .06]}, "layout_rot90")
+    c = cl.robustness_claim(DEFAULT_RESULTS, pd.concat([good, even], ignore_index=True))
+    assert c.verdict == "tie", c.reason
+    assert "load_x1.3: confirmed" in c.reason and "layout_rot90: tie" in c.reason
+
+
+def test_robustness_by_hand_and_its_table():
+    runs = shifted_runs({"dhappo": [.05, .04, .06], "happo": [.10, .10, .11]})
+    diff = np.array([.05, .04, .06]) - np.array([.10, .10, .11])        # -0.05, -0.06, -0.05
+    lo, hi = diff.mean() - T2 * diff.std(ddof=1) / np.sqrt(3), diff.mean() + T2 * diff.std(
+        ddof=1) / np.sqrt(3)
+    c = cl.robustness_claim(DEFAULT_RESULTS, runs)
+    assert f"[{100 * lo:+.1f} pts, {100 * hi:+.1f} pts] over 3 seeds lies below +0.0 pts" in \
+        c.reason
+    table = cl.robustness_table(DEFAULT_RESULTS, runs).set_index("method")
+    assert table.loc["happo", "completion"].startswith("-10.3 ±")   # shifted - default
+    assert table.loc["lb-rbo", "completion"] == "-10.0 ± 0.0 pts"   # over its episodes
+    assert list(table.columns) == ["shift", "completion", "latency", "energy efficiency"]
+
+
+def test_robustness_missing_inputs_are_not_comparable():
+    runs = shifted_runs({"dhappo": [.05, .04, .06], "happo": [.10, .10, .11]})
+    for results, shifted, says in (
+            (DEFAULT_RESULTS, None, "missing: the shifted runs (results/shifted.csv)"),
+            ({}, runs, "missing: the default setting's results"),
+            (DEFAULT_RESULTS, runs[runs.method != "happo"],
+             "load_x1.3: missing: HAPPO at the default setting and under it")):
+        c = cl.robustness_claim(results, shifted)
+        assert c.verdict == "not comparable" and says in c.reason, c.reason
+    one = {"fig5": DEFAULT_RESULTS["fig5"].query("train_seed == 0")}
+    c = cl.robustness_claim(one, runs)
+    assert c.verdict == "not comparable" and "one training seed" in c.reason
+
+
+def spread_curves(offsets, level=100.0, points=6):
+    """One curve per seed, flat at level + offset after the untrained first validation: the SD
+    over seeds of the final level and of every later validation is the offsets' SD."""
+    return curves([[0.0] + [level + o] * (points - 1) for o in offsets])
+
+
+def stability_groups(happo_scales, dhappo_scale=1.0):
+    """Policy p: D-HAPPO's offsets (-1, 0, 1) x dhappo_scale, HAPPO's x happo_scales[p]."""
+    out = {}
+    for p, scale in enumerate(happo_scales):
+        out[("dhappo", f"p{p}")] = spread_curves([-dhappo_scale, 0, dhappo_scale])
+        out[("happo", f"p{p}")] = spread_curves([-scale, 0, scale])
+    return out
+
+
+@pytest.mark.parametrize("happo_scales, verdict", [
+    ([3.0, 2.5, 3.5], "confirmed"),       # (1 - 3) / 100 = -2% of the level ± 1.2
+    ([3.0, 0.2, 0.5], "tie"),             # -2, +0.8, +0.5% of the level: covers 0
+    ([0.2, 0.3, 0.1], "not confirmed"),   # D-HAPPO's spread the larger at every policy
+])
+def test_stability_reads_the_spread_difference_over_policies(happo_scales, verdict):
+    c = cl.stability_claim(stability_groups(happo_scales))
+    assert c.claim == cl.STABILITY[0] and c.verdict == verdict, c.reason
+    assert "final level's SD" in c.reason and "curve's mean SD" in c.reason
+    assert "over 3 policies" in c.reason
+
+
+def test_stability_by_hand():
+    table = cl.stability_table(stability_groups([3.0, 2.5, 3.5])).set_index("policy")
+    assert table.loc["p0", "dhappo final sd"] == pytest.approx(1.0)          # SD of (-1, 0, 1)
+    assert table.loc["p0", "happo curve sd"] == pytest.approx(3.0)
+    assert table.loc["p0", "level"] == pytest.approx(100.0)
+    assert table["final: dhappo - happo"].tolist() == pytest.approx([-0.02, -0.015, -0.025])
+    c = cl.stability_claim(stability_groups([3.0, 2.5, 3.5]))
+    assert "final -2.00 ± 1.24%" in c.ours
+
+
+def test_stability_without_an_interval_is_not_comparable():
+    one_seed = {k: v[:1] for k, v in stability_groups([3.0, 2.5]).items()}
+    c = cl.stability_claim(one_seed)
+    assert c.verdict == "not comparable" and "0 trained policies with two training seeds" in \
+        c.reason
+    one_policy = cl.stability_claim(stability_groups([3.0]))
+    assert one_policy.verdict == "not comparable" and "1 trained policy" in one_policy.reason
+    missing_ = cl.stability_claim({("dhappo", "p0"): spread_curves([-1, 0, 1])})
+    assert missing_.verdict == "not comparable" and "missing" in missing_.reason
+
+
+def diversity_rows(dhappo, happo, mi=0.001):
+    return pd.DataFrame([{"method": m, "train_seed": s, "entropy": h, "decisions": 100,
+                          "mutual_information": mi if m == "dhappo" else 0.0}
+                         for m, v in (("dhappo", dhappo), ("happo", happo))
+                         for s, h in zip(SEEDS, v)])
+
+
+@pytest.mark.parametrize("dhappo, happo, verdict", [
+    ([1.20, 1.21, 1.19], [1.00, 1.02, 0.98], "confirmed"),
+    ([1.10, 0.90, 1.00], [1.00, 1.00, 1.00], "tie"),
+    ([0.80, 0.81, 0.79], [1.00, 1.02, 0.98], "not confirmed"),
+])
+def test_diversity_reads_the_entropy_difference_by_seed(dhappo, happo, verdict):
+    c = cl.diversity_claim(diversity_rows(dhappo, happo))
+    assert c.claim == cl.DIVERSITY[0] and c.verdict == verdict, c.reason
+    assert c.ours.startswith(f"{np.mean(dhappo):.3f} ± ") and "I(a; z | o) 0.001 ± 0.000" \
+        in c.ours
+
+
+def test_diversity_pairs_seed_with_seed():
+    # the same entropies, HAPPO's seeds listed in another order: still seed s against seed s
+    rows = diversity_rows([1.20, 1.21, 1.19], [1.00, 1.02, 0.98])
+    c = cl.diversity_claim(rows.iloc[::-1].reset_index(drop=True))
+    diff = np.array([.20, .19, .21])
+    half = T2 * diff.std(ddof=1) / np.sqrt(3)
+    assert f"[{diff.mean() - half:+.3f} nats, {diff.mean() + half:+.3f} nats]" in c.reason
+
+
+def test_diversity_missing_inputs_are_not_comparable():
+    rows = diversity_rows([1.2, 1.2, 1.2], [1.0, 1.0, 1.0])
+    for div, says in ((None, "results/diversity.csv"),
+                      (rows[rows.method == "dhappo"], "missing: HAPPO in results/diversity.csv")):
+        c = cl.diversity_claim(div)
+        assert c.verdict == "not comparable" and says in c.reason, c.reason
+    c = cl.diversity_claim(rows[rows.train_seed == 0])
+    assert c.verdict == "not comparable" and "one training seed" in c.reason
+
+
+def test_the_three_qualitative_claims_in_order():
+    claims = cl.dhappo_claims(DEFAULT_RESULTS, None, {}, None)
+    assert [c.claim for c in claims] == [cl.ROBUSTNESS[0], cl.STABILITY[0], cl.DIVERSITY[0]]
+    assert {c.verdict for c in claims} == {"not comparable"}

@@ -33,10 +33,16 @@ def test_every_stage_that_runs_code_is_walked():
 
 def test_tools_no_stage_imports_are_nobodys_dep():
     walked = deps.stage_code()
-    for tool in ("lain/marl/study.py", "lain/marl/latent.py", "lain/marl/bench.py",
-                 "lain/marl/learn_bench.py", "lain/bench.py"):
+    for tool in ("lain/marl/study.py", "lain/marl/bench.py", "lain/marl/learn_bench.py",
+                 "lain/bench.py"):
         assert not [s for s, files in walked.items() if tool in files], tool
     assert [s for s, files in walked.items() if "lain/readme.py" in files] == ["report"]
+    # the latent's measure and the shifted conditions: the two stages of D-HAPPO's qualitative
+    # claims' runs only (and the shifts' check in the params stage), not every evaluate stage
+    assert sorted(s for s, files in walked.items() if "lain/marl/latent.py" in files) == \
+        ["diversity", "evaluate_shifted"]
+    assert sorted(s for s, files in walked.items() if "lain/robustness.py" in files) == \
+        ["diversity", "evaluate_shifted", "params"]
 
 
 def test_training_runs_none_of_the_evaluation():
@@ -49,6 +55,10 @@ def test_training_runs_none_of_the_evaluation():
         assert not [s for s in ("train", "train_fig4", "train_derived") if f in walked[s]], f
         assert f not in deps.training_code(), f
         assert f in walked["fig"], f                                  # Figs. 5-7 run them
+    # the shifted conditions and the diversity measure: evaluation only, no training
+    for f in ("lain/claim_runs.py", "lain/robustness.py", "lain/marl/latent.py"):
+        assert not [s for s in ("train", "train_fig4", "train_derived") if f in walked[s]], f
+        assert f not in deps.training_code(), f
     assert "lain/results.py" in walked["evaluate"] and "lain/methods.py" in walked["evaluate"]
 
 

@@ -10,6 +10,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
@@ -33,6 +34,40 @@ def test_every_figure_is_produced(smoke_build):
     for name, stage in lock.items():
         for out in stage.get("outs", []):
             assert (smoke / out["path"]).exists(), f"{name}: {out['path']} missing"
+
+
+def test_dhappo_qualitative_claims_are_measured_and_rows_of_the_claims_table(smoke_build):
+    import pandas as pd
+    from lain.claim_runs import SHIFT_RULES
+    from lain.claims import DIVERSITY, ROBUSTNESS, STABILITY
+    from lain.config import load_params
+    smoke = smoke_build.path                         # read only: the shared build
+    params = load_params(smoke / "params.yaml", profile="smoke")
+    seeds = set(params.experiments.seeds)
+    # robustness: every learner's seed and every rule, under every shift, on the test episodes
+    shifted = pd.read_csv(smoke / "results" / "shifted.csv")
+    assert list(dict.fromkeys(shifted["shift"])) == list(params.robustness.shifts)
+    for _, here in shifted.groupby("shift"):
+        assert set(here.method) == {"dhappo", "happo", *SHIFT_RULES}
+        assert set(here[here.method == "dhappo"].train_seed) == seeds
+        assert len(here[here.method == "lb-rbo"]) == params.evaluation.episodes
+    # diversity: the recorded play is the evaluate stage's play of the same checkpoints
+    div = pd.read_csv(smoke / "results" / "diversity.csv")
+    default = pd.read_csv(smoke / "results" / "fig5" / "default.csv")
+    for _, row in div.iterrows():
+        played = default[(default.method == row.method) & (default.train_seed == row.train_seed)]
+        assert row.completion_ratio == pytest.approx(played.completion_ratio.mean())
+        assert row.decisions > 0 and 0 < row.entropy <= np.log(params.scenario.n_dest)
+    assert set(div.method) == {"dhappo", "happo"}
+    assert (div[div.method == "happo"].mutual_information == 0).all()
+    assert (div[div.method == "dhappo"].mutual_information >= 0).all()
+    # the claims table: a row each (one training seed in smoke: no interval, not comparable)
+    claims = (smoke / "figures" / "claims.md").read_text()
+    for name, _ in (ROBUSTNESS, STABILITY, DIVERSITY):
+        (row,) = [ln for ln in claims.splitlines() if ln.startswith(f"| {name}")]
+        assert "| not comparable |" in row, row
+    assert "D-HAPPO's robustness, learning stability and decision diversity" in \
+        (smoke / "figures" / "results.md").read_text()
 
 
 def test_second_run_is_a_no_op(smoke):

@@ -128,3 +128,20 @@ def test_markdown_table_by_hand():
     df = pd.DataFrame({"claim": ["x|y", "z"], "verdict": ["tie", "confirmed"]})
     assert readme.markdown_table(df) == ("| claim | verdict |\n|---|---|\n| x\\|y | tie |\n"
                                          "| z | confirmed |")
+
+
+def test_the_qualitative_claims_are_one_line_of_the_block_and_rows_of_claims_md(params):
+    paper = claims_table([Claim("a", "p", "o", "confirmed", "r")])
+    qualitative = claims_table([Claim("q1", "p", "o", "tie", "r"),
+                                Claim("q2", "p", "o", "not confirmed", "r"),
+                                Claim("q3", "p", "o", "tie", "r")])
+    text = readme.results_block(params, "default", {}, paper, qualitative)
+    assert ("- **D-HAPPO's robustness, learning stability and decision diversity** (rows of "
+            "figures/claims.md): 2 tie, 1 not confirmed.") in text.splitlines()
+    assert "| q1 |" not in text and "| a | p | o | confirmed | r |" in text  # README kept short
+    every = pd.concat([paper, qualitative], ignore_index=True)
+    md = readme.claims_markdown("made-up", every, pd.DataFrame(), pd.DataFrame(),
+                                robustness=pd.DataFrame({"shift": ["load_x1.3"],
+                                                         "method": ["dhappo"]}))
+    assert "| q2 " in md and "Robustness: the default policy's checkpoints" in md
+    assert "Learning stability, per trained policy" not in md       # no table: no section

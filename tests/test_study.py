@@ -54,8 +54,26 @@ def test_compare_pairs_the_settings_seed_by_seed():
     assert rows[1]["1500_diff"][0] == pytest.approx(0.1)  # 0.1 at either seed
     assert rows[0]["plateau_diff"] == (0.0, 0.0)         # the baseline against itself
     text = table(rows, (1500, 3000))
-    assert text.splitlines()[0].startswith("| setting | at 1,500 | at 3,000 | plateau")
+    assert text.splitlines()[0].startswith("| setting | at 1,500 | at 3,000 | plateau |")
     assert "86.0 ± " in text and "(+4.0 ± " in text
+    assert "latent drawn" not in text                    # HAPPO: no latent to draw
+
+
+def test_compare_reads_the_final_policy_with_its_latent_drawn():
+    nan = math.nan
+    runs = {}
+    for name, finals in (("decision", (0.80, 0.82)), ("agent", (0.84, 0.88))):
+        r = result({0: 0.8, 1: 0.8}, {0: [0.5, nan, 0.7, nan, 0.8], 1: [0.5, nan, 0.7, nan, 0.8]})
+        for row, f in zip(r["rows"], finals):
+            row.update(method="dhappo", final_completion=0.8, final_sampled_completion=f)
+        r["curves"] = {k.replace("happo/", "dhappo/"): v for k, v in r["curves"].items()}
+        runs[name] = r
+    rows = compare(runs, method="dhappo", marks=(3000,))
+    assert rows[1]["sampled"][0] == pytest.approx(0.86)
+    assert rows[1]["sampled_diff"][0] == pytest.approx(0.05)    # +0.04 and +0.06, paired
+    assert rows[1]["final_diff"] == (0.0, 0.0)
+    head = table(rows, (3000,)).splitlines()[0]
+    assert "| plateau | final, z = 0 | final, latent drawn | to plateau |" in head
 
 
 def test_latent_information_by_hand():

@@ -21,10 +21,11 @@ class Acting:
     """The actors' weights as they are now, for acting: packed as arrays for the compiled
     fast path (lain.marl.fast), or batched over agents for the torch reference
     (StackedActors), each made when first asked for. A snapshot: make a new one after the
-    weights change. `fast=False` plays the reference path (tests compare the two)."""
+    weights change. `fast=False` plays the reference path (tests compare the two).
+    `latent_share`: which decisions one diffusion latent serves (training.latent_share)."""
 
-    def __init__(self, actors, fast: bool = True):
-        self.actors, self.fast = actors, fast
+    def __init__(self, actors, fast: bool = True, latent_share: str = "decision"):
+        self.actors, self.fast, self.latent_share = actors, fast, latent_share
         self._packed = self._stacked = None
 
     @property
@@ -45,16 +46,18 @@ class Acting:
 
 
 def decide_tasks(acting: Acting, observation: str, env, generator: torch.Generator | None,
-                 deterministic: bool) -> dict:
+                 deterministic: bool, sample_latent: bool | None = None) -> dict:
     """One slot of per-task decisions (training.decision: task) by the actors: the slot's
     actions ("slot", (E, U, k_pull)) and per sub-step what a rollout stores (obs, state,
     allowed, active, actions, noise; lain.marl.fast.decide_slot_fast). The slot's draws are
     made once at its start (slot_draws), so the fast path and the torch reference
     (acting.fast False: lain.decisions.decide_slot with StackedActors) draw the same numbers
-    and decide the same."""
+    and decide the same. `sample_latent` (deterministic only): draw the diffusion latents
+    (shared as acting.latent_share says) instead of z_K = 0, and decode each to its most
+    probable destination."""
     d = SlotDecisions(env)
     noise, uniform = slot_draws(generator, d.n_substeps, d.E, d.U, acting.noise_dim,
-                                deterministic)
+                                deterministic, acting.latent_share, sample_latent)
     if acting.fast:
         out = decide_slot_fast(d, acting.packed, observation, noise, uniform, deterministic)
     else:

@@ -29,6 +29,7 @@ __all__ = ["ActorOut", "MLPActor", "DiffusionActor", "SlotHead", "DestHead", "Lo
            "make_actor",
            "masked_probs",
            "slot_log_prob_and_entropy", "log_prob_and_entropy", "sample_actions", "act_all",
+           "draw_latents", "LATENT_SHARES",
            "StackedActors",
            "vp_alpha_bar", "Tanh", "ACTIVATIONS"]
 
@@ -496,10 +497,30 @@ class StackedActors:
         return out.view(self.n_agents, E, self.n_dest, self.k_pull).transpose(0, 1)
 
 
+LATENT_SHARES = ("decision", "agent", "team")
+
+
+def draw_latents(generator: torch.Generator | None, n_substeps: int, n_envs: int,
+                 n_agents: int, noise_dim: int, share: str = "decision") -> Tensor:
+    """The diffusion latents z_K ~ N(0, I) of one slot's decisions, (J, E, U, noise_dim)
+    (training.latent_share): `decision` draws every one afresh; `agent` one per (env, agent),
+    shared by its J decisions of the slot; `team` one per env, shared by every agent's. A
+    shared latent is drawn once and repeated, so fewer numbers are taken from `generator`;
+    `decision` takes exactly what a (J, E, U, noise_dim) draw takes."""
+    if share not in LATENT_SHARES:
+        raise ValueError(f"latent_share: must be one of {LATENT_SHARES}, got {share!r}")
+    if share == "decision":
+        return torch.randn(n_substeps, n_envs, n_agents, noise_dim, generator=generator)
+    who = n_agents if share == "agent" else 1
+    z = torch.randn(1, n_envs, who, noise_dim, generator=generator)
+    return z.expand(n_substeps, n_envs, n_agents, noise_dim).contiguous()
+
+
 @torch.no_grad()
 def act_all(actors, obs: Tensor, allowed: Tensor, generator: torch.Generator | None,
             deterministic: bool = False, noise: Tensor | None = None,
-            uniform: Tensor | None = None) -> tuple[Tensor, Tensor]:
+            uniform: Tensor | None = None, latent_share: str = "decision"
+            ) -> tuple[Tensor, Tensor]:
     """Every agent's own actor on its own observation (`actors`: the actors, or a
     StackedActors snapshot of them, which saves rebuilding it on every call).
 
@@ -508,14 +529,15 @@ def act_all(actors, obs: Tensor, allowed: Tensor, generator: torch.Generator | N
     diffusion actor, the prior's mode z_K = 0 as the latent. Random draws come from `generator`
     on the CPU, so a run is reproducible whatever the device; or pass them: `noise` (E, U,
     noise_dim) and `uniform` (E, U, k_pull) (the per-task decisions draw a slot's at once,
-    lain.marl.fast.slot_draws).
+    lain.marl.fast.slot_draws). `latent_share`: one call is one slot of per-slot decisions,
+    so `decision` and `agent` both draw a latent per agent; `team` one per env for all agents.
     """
     stacked = actors if isinstance(actors, StackedActors) else StackedActors(actors)
     E, U = obs.shape[:2]
     if noise is None:
         noise = torch.zeros(E, U, stacked.noise_dim)
         if stacked.noise_dim and not deterministic:
-            noise = torch.randn(E, U, stacked.noise_dim, generator=generator)
+            noise = draw_latents(generator, 1, E, U, stacked.noise_dim, latent_share)[0]
     device = stacked.device
     noise, obs, allowed = noise.to(device), obs.to(device), allowed.to(device)
     logits = stacked.logits(obs, noise)                          # (E, U, D, K)

@@ -25,7 +25,7 @@ from numba import njit
 
 from lain.decision_kernels import EXACT, admit, observe, scalars, state_paper
 from lain.decisions import CLIP, OBSERVATIONS, SlotDecisions, layout_of, paper_state_layout
-from lain.marl.actors import ACTIVATIONS, LOGIT_BOUND, DiffusionActor, LogScale
+from lain.marl.actors import ACTIVATIONS, LOGIT_BOUND, DiffusionActor, LogScale, draw_latents
 from lain.marl.tanh import tanh_in_place, tanh_scalar as _tanh   # the torch actors' own
 
 __all__ = ["PackedActors", "pack_actors", "slot_draws", "decide_slot_fast"]
@@ -129,17 +129,23 @@ def pack_actors(actors) -> PackedActors:
 
 
 def slot_draws(generator: torch.Generator | None, n_substeps: int, n_envs: int, n_agents: int,
-               noise_dim: int, deterministic: bool) -> tuple[np.ndarray, np.ndarray]:
+               noise_dim: int, deterministic: bool, latent_share: str = "decision",
+               sample_latent: bool | None = None) -> tuple[np.ndarray, np.ndarray]:
     """A slot's random numbers, drawn once at its start for every sub-step (the reference
-    path draws the same): the diffusion latents z_K ~ N(0, I) (J, E, U, noise_dim), then one
-    uniform per decision (J, E, U) for inverse-CDF sampling. Deterministic: z_K = 0, no
-    uniforms."""
+    path draws the same): the diffusion latents z_K ~ N(0, I) (J, E, U, noise_dim), shared as
+    `latent_share` says (lain.marl.actors.draw_latents), then one uniform per decision
+    (J, E, U) for inverse-CDF sampling. Deterministic: no uniforms (argmax), and z_K = 0 unless
+    `sample_latent` (default: not deterministic): the paper's inference, a drawn latent
+    decoded to its most probable destination."""
     shape = (n_substeps, n_envs, n_agents)
+    sample_latent = not deterministic if sample_latent is None else sample_latent
+    if noise_dim and sample_latent:
+        noise = draw_latents(generator, *shape, noise_dim, latent_share).numpy()
+    else:
+        noise = np.zeros(shape + (noise_dim,), np.float32)
     if deterministic:
-        return np.zeros(shape + (noise_dim,), np.float32), np.zeros(shape, np.float32)
-    noise = torch.randn(shape + (noise_dim,), generator=generator) if noise_dim else \
-        torch.zeros(shape + (0,))
-    return noise.numpy(), torch.rand(shape, generator=generator).numpy()
+        return noise, np.zeros(shape, np.float32)
+    return noise, torch.rand(shape, generator=generator).numpy()
 
 
 # --- the compiled kernels ---------------------------------------------------------------------

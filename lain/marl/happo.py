@@ -52,6 +52,7 @@ class Sizes:
     observation: str = "derived"     # training.observation (decision task): derived | paper
     input_scale: str = "linear"      # training.input_scale (paper observation): linear | log | soft_log
     dest_inputs: str = "row"         # training.dest_inputs (DestHead): row | row_task
+    latent_share: str = "decision"   # training.latent_share (diffusion): decision | agent | team
 
     @property
     def decisions_per_step(self) -> int:
@@ -218,13 +219,15 @@ class HAPPO:
     # --- acting ------------------------------------------------------------------------------
     def act(self, obs: Tensor, allowed: Tensor, generator: torch.Generator | None,
             deterministic: bool = False) -> tuple[Tensor, Tensor]:
-        return act_all(self.acting().stacked, obs, allowed, generator, deterministic)
+        return act_all(self.acting().stacked, obs, allowed, generator, deterministic,
+                       latent_share=self.sizes.latent_share)
 
     def acting(self) -> Acting:
         """The actors' weights for acting, as they are now (a new snapshot after an update;
         `fast_acting` False: the torch reference path)."""
         if self._acting is None:
-            self._acting = Acting(self.actors, fast=self.fast_acting)
+            self._acting = Acting(self.actors, fast=self.fast_acting,
+                                  latent_share=self.sizes.latent_share)
         return self._acting
 
     @torch.no_grad()

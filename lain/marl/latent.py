@@ -18,6 +18,12 @@ here, per decision, over `draws` latents:
 
 The CLI trains (or resumes) D-HAPPO in OUT_DIR with params.yaml and the overrides, then
 measures on one update's worth of fresh training-stream episodes (never the test episodes).
+
+The decision-diversity claim (the diversity stage, lain.claim_runs.evaluate_diversity) measures
+the same on the test episodes instead: `DecisionRecorder` plays a checkpoint as its evaluation
+does and keeps each decision's observation, `decision_measures` measures one agent's
+decisions (HAPPO's too: an actor without a latent has a mutual information of 0) and
+`pooled` pools the agents.
 """
 from __future__ import annotations
 
@@ -30,7 +36,10 @@ from typing import Callable
 import torch
 from torch import Tensor
 
-__all__ = ["latent_information", "measure_checkpoint", "main"]
+__all__ = ["latent_information", "measure_checkpoint", "main", "MEASURES", "decision_measures",
+           "pooled", "DecisionRecorder"]
+
+MEASURES = ("entropy", "mutual_information", "tv_deterministic", "argmax_flips")
 
 
 def _entropy(p: Tensor) -> Tensor:
@@ -59,6 +68,71 @@ def _probs_of(actor, b) -> Callable[[Tensor], Tensor]:
     from lain.marl.actors import masked_probs
     allowed = b.allowed.float()
     return lambda z: masked_probs(actor(b.obs, z).logits, allowed).flatten(1)
+
+
+def decision_measures(actor, obs: Tensor, allowed: Tensor, draws: int,
+                      generator: torch.Generator) -> dict[str, float]:
+    """latent_information of one agent's decisions: obs (n, obs_dim), allowed (n, D) bool (per-
+    task decisions). An actor without a latent (HAPPO's, noise_dim 0) needs one draw: its
+    mixture is its categorical and the mutual information is 0."""
+    from types import SimpleNamespace
+    batch = SimpleNamespace(obs=obs, allowed=allowed[..., None])      # one task slot: (n, D, 1)
+    with torch.no_grad():
+        return latent_information(_probs_of(actor, batch), len(obs), actor.noise_dim,
+                                  draws if actor.noise_dim else 1, generator)
+
+
+def pooled(rows: list[dict[str, float]]) -> dict[str, float]:
+    """Measures of several agents pooled over their decisions (each weighted by its count)."""
+    total = sum(r["decisions"] for r in rows)
+    if not total:
+        return {"decisions": 0, **{k: float("nan") for k in MEASURES}}
+    return {"decisions": total,
+            **{k: sum(r[k] * r["decisions"] for r in rows) / total for k in MEASURES}}
+
+
+class DecisionRecorder:
+    """A per-task checkpoint's offloader (lain.marl.load_policy) that plays exactly as that
+    offloader does (the same call, the same draws: the evaluate stages' play with its
+    defaults) and keeps, per agent, the observation and the allowed destinations of every
+    decision it makes (a UAV's active sub-steps), for `measures`. Each decision's own
+    distribution is measured, so how play draws the latent (z = 0, or drawn and shared between
+    decisions) does not enter the measure, only which decisions are made."""
+
+    def __init__(self, offloader):
+        if offloader.sizes.decision != "task":
+            raise ValueError("DecisionRecorder: a policy of per-task decisions (training."
+                             f"decision: task), got decision {offloader.sizes.decision!r}")
+        self.offloader = offloader
+        n = offloader.sizes.n_agents
+        self.obs: list[list] = [[] for _ in range(n)]
+        self.allowed: list[list] = [[] for _ in range(n)]
+        self.__name__ = offloader.sizes.method          # evaluate()'s method column
+
+    def __call__(self, env, step):
+        from lain.marl.acting import decide_tasks
+        o = self.offloader
+        o.check(env)                                    # as LearnedOffloader.__call__ plays
+        out = decide_tasks(o.acting, o.sizes.observation, env, o.generator, o.deterministic,
+                           o.sample_latent)
+        for u in range(o.sizes.n_agents):
+            active = out["active"][:, :, u]                                   # (J, E)
+            self.obs[u].append(out["obs"][:, :, u][active])
+            self.allowed[u].append(out["allowed"][:, :, u][active])
+        return out["slot"]
+
+    def decisions(self) -> list[tuple[int, Tensor, Tensor]]:
+        """(agent, obs (n, obs_dim), allowed (n, D)) of every agent that made decisions."""
+        import numpy as np
+        return [(u, torch.from_numpy(np.concatenate(o)), torch.from_numpy(np.concatenate(a)))
+                for u, (o, a) in enumerate(zip(self.obs, self.allowed)) if o]
+
+    def measures(self, draws: int, generator: torch.Generator) -> dict[str, float]:
+        """The decisions recorded so far, every agent's own actor on its own, pooled."""
+        rows = [decision_measures(self.offloader.actors[u], obs, allowed, draws, generator)
+                for u, obs, allowed in self.decisions()]
+        noise_dim = self.offloader.actors[0].noise_dim
+        return {**pooled(rows), "draws": draws if noise_dim else 1}
 
 
 def measure_checkpoint(params, out_dir: str | Path, seed: int = 0, draws: int = 32

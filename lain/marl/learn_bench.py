@@ -54,7 +54,21 @@ def _train_timed(method: str, params: Params, seed: int, out_dir: Path, alone: b
     t0, c0 = time.perf_counter(), time.process_time()
     res = train(method, run, seed, out_dir, progress=False,
                 scenarios=[run.scenario] if alone else training_scenarios(params, "default"))
-    return time.perf_counter() - t0, time.process_time() - c0, res.curve()
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return wall, cpu, res.curve(), _final_sampled(method, run, seed, res.checkpoint)
+
+
+def _final_sampled(method: str, run: Params, seed: int, checkpoint) -> float:
+    """The final D-HAPPO policy's validation completion with its latents drawn from the prior
+    (each decoded to its most probable destination: the paper's inference), where the curve
+    has the latent's mode z_K = 0. NaN for HAPPO, which has no latent."""
+    if method != "dhappo":
+        return float("nan")
+    from lain.evaluate import evaluate
+    from lain.marl import load_policy
+    ev = run.evaluation
+    policy = load_policy(checkpoint, latent="sampled", seed=seed)
+    return float(evaluate(policy, run, ev.episodes, ev.validation_seed).completion_ratio.mean())
 
 
 def _median(v):
@@ -94,7 +108,7 @@ def bench_learn(methods=("happo", "dhappo"), seeds=(0, 1, 2), steps: int | None 
         else:
             done = [_train_timed(m, p, s, Path(tmp) / m / str(s), alone) for m, s in jobs]
     rows, curves = [], {}
-    for (m, s), (wall, cpu, curve) in zip(jobs, done):
+    for (m, s), (wall, cpu, curve, sampled) in zip(jobs, done):
         curves[f"{m}/{s}"] = {"env_steps": curve.env_steps.tolist(),
                               "val_completion_ratio": curve.val_completion_ratio.tolist()}
         per_step = wall / max(float(curve.env_steps.iloc[-1]), 1.0)
@@ -103,6 +117,7 @@ def bench_learn(methods=("happo", "dhappo"), seeds=(0, 1, 2), steps: int | None 
         row = {"method": m, "seed": s, "env_steps": int(curve.env_steps.iloc[-1]),
                "wall_s": wall, "cpu_s": cpu, "plateau_completion": plateau,
                "final_completion": float(curve.val_completion_ratio.iloc[-1]),
+               "final_sampled_completion": sampled,     # D-HAPPO: latents drawn, not z_K = 0
                # how much of the returns the critic foresaw over the last fifth of the updates
                "value_ev": float(curve.value_ev.iloc[-n:].mean())}
         k = steps_to(curve, plateau - PLATEAU_TOLERANCE)

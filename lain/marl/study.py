@@ -5,7 +5,8 @@ seeds, the same validation episodes). Per setting: the validation completion at 
 marks and at the plateau (the mean over the last fifth of the validations), as the mean over the
 training seeds with its 95% t-interval, and each one's difference from the first file's setting,
 paired by seed (the same seed's run under both settings, read on the same episodes). Also the
-env-steps to the plateau and the critic's explained variance over the last fifth of the updates.
+env-steps to the plateau and the critic's explained variance over the last fifth of the updates,
+and for D-HAPPO the final policy's completion at z_K = 0 and with its latents drawn.
 """
 from __future__ import annotations
 
@@ -42,6 +43,9 @@ def _per_seed(result: dict, method: str, marks: tuple[int, ...]) -> dict[int, di
         curve = result["curves"][f"{method}/{row['seed']}"]
         out[row["seed"]] = {**{m: completion_at(curve, m) for m in marks},
                             "plateau": row["plateau_completion"],
+                            # the final policy at z_K = 0 and with its latents drawn (D-HAPPO)
+                            "final": row.get("final_completion", float("nan")),
+                            "sampled": row.get("final_sampled_completion", float("nan")),
                             "steps_to_plateau": row["steps_to_plateau"],
                             "value_ev": row.get("value_ev", float("nan"))}
     return out
@@ -55,7 +59,7 @@ def compare(results: dict[str, dict], method: str = "happo",
     names = list(results)
     runs = {n: _per_seed(results[n], method, marks) for n in names}
     base = runs[names[0]]
-    cols = (*marks, "plateau")
+    cols = (*marks, "plateau", "final", "sampled")
     rows = []
     for n in names:
         mine = runs[n]
@@ -80,9 +84,14 @@ def _pts(iv: tuple[float, float], signed: bool = False) -> str:
 
 def table(rows: list[dict], marks: tuple[int, ...] = MARKS) -> str:
     """Markdown: completion (%) per mark and plateau, and below each the paired difference
-    from the first setting (points)."""
+    from the first setting (points); where some run has them (D-HAPPO), the final policy with
+    the latent's mode z_K = 0 and with its latents drawn."""
     cols = (*marks, "plateau")
-    head = ["setting", *(f"at {m:,}" for m in marks), "plateau", "to plateau", "value EV"]
+    head = ["setting", *(f"at {m:,}" for m in marks), "plateau"]
+    if any(np.isfinite(r["sampled"][0]) for r in rows):
+        cols += ("final", "sampled")
+        head += ["final, z = 0", "final, latent drawn"]
+    head += ["to plateau", "value EV"]
     out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for i, r in enumerate(rows):
         cells = [_pts(r[c]) + ("" if i == 0 else f" ({_pts(r[f'{c}_diff'], True)})")

@@ -172,7 +172,8 @@ class Runner:
                            cfg.decision,                               # head needs n_areas
                            cfg.observation if cfg.decision == "task" else "derived",
                            cfg.input_scale,
-                           cfg.dest_inputs if cfg.decision == "task" else "row")   # DestHead's
+                           cfg.dest_inputs if cfg.decision == "task" else "row",   # DestHead's
+                           cfg.latent_share)
         # Network initialisation from the run's seed, without touching the process's RNG: every
         # later draw uses the run's own generators below, so nothing global is read or changed.
         with torch.random.fork_rng(devices=[]):
