@@ -298,7 +298,7 @@ profiles:                     # dotted overrides; `make repro PROFILE=smoke` sel
     sweeps.fig5.values: [2, 6]
     sweeps.fig6.values: [1.1]
     sweeps.fig7.values: [1.8e7]
-  default:                    # what `make repro` runs: 2 h 6 min at JOBS=2 on the slower 2-core machine, with the 12 Fig. 4 stages before SELU and leaky ReLU (docs/budgets.md)
+  default:                    # what `make repro` runs: 2 h 42 min at JOBS=2 on the slower 2-core machine, 78 stages (docs/budgets.md)
     # Fig. 4a with all five of the paper's activations (tanh, the default run; ReLU, sigmoid,
     # SELU, leaky ReLU): the paper finds tanh and ReLU best, and that is judged against each of
     # the other three, not sigmoid alone. Each of the two stages costs what a default-sized
