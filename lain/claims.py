@@ -880,7 +880,7 @@ def _div_by_seed(div: pd.DataFrame, method: str, column: str = "entropy") -> pd.
 
 def diversity_claim(div: pd.DataFrame | None) -> Claim:
     """D-HAPPO's per-decision action entropy on the default setting's test episodes (its
-    mixture over latents; lain.results.evaluate_diversity) above HAPPO's, paired by training
+    mixture over latents; lain.claim_runs.evaluate_diversity) above HAPPO's, paired by training
     seed; the latent's own part, I(a; z | o), shown beside it."""
     if div is None or div.empty:
         return _missing_claim(*DIVERSITY, "the diversity measure (results/diversity.csv)")

@@ -138,17 +138,19 @@ def markdown_table(df: pd.DataFrame) -> str:
                       *(row(r) for r in df.itertuples(index=False))])
 
 
-def _claims_count(table: pd.DataFrame) -> str:
+def _verdict_counts(table: pd.DataFrame) -> str:
+    """How many claims of `table` have each verdict ("2 confirmed, 1 tie, ...")."""
     counts = table.verdict.value_counts()
-    said = ", ".join(f"{counts[v]} {v}" for v in cl.PRECEDENCE[::-1] if v in counts)
-    return f"**The paper's claims** (table below): {said}, of {len(table)}."
+    return ", ".join(f"{counts[v]} {v}" for v in cl.PRECEDENCE[::-1] if v in counts)
+
+
+def _claims_count(table: pd.DataFrame) -> str:
+    return f"**The paper's claims** (table below): {_verdict_counts(table)}, of {len(table)}."
 
 
 def _qualitative_count(table: pd.DataFrame) -> str:
-    counts = table.verdict.value_counts()
-    said = ", ".join(f"{counts[v]} {v}" for v in cl.PRECEDENCE[::-1] if v in counts)
     return ("**D-HAPPO's robustness, learning stability and decision diversity** (rows of "
-            f"figures/claims.md): {said}.")
+            f"figures/claims.md): {_verdict_counts(table)}.")
 
 
 def results_block(params: Params, profile: str, results: dict[str, pd.DataFrame],

@@ -2,7 +2,7 @@
 shift of params.yaml `robustness.shifts`, checked to be no scenario any run trains on.
 
 Evaluation only: the default policy's checkpoints play these on the test episodes
-(lain.results.evaluate_shifted, the evaluate_shifted stage); nothing trains on them. A shift
+(lain.claim_runs.evaluate_shifted, the evaluate_shifted stage); nothing trains on them. A shift
 changes exactly what it names: every area's arrival rate, the bandwidth, or the positions of
 the task areas and the stations (rotated about the region's centre, so that every distance
 between them stays as it was and every position is new).
