@@ -24,7 +24,6 @@ stages:
       - lain/__init__.py
       - lain/atomic.py
       - lain/config.py
-      - lain/energy.py
       - lain/experiments.py
       - lain/resolve.py
       - lain/robustness.py
@@ -46,7 +45,7 @@ stages:
       - lain/atomic.py
       - lain/config.py
       - lain/energy.py
-      - lain/report.py
+      - lain/table2.py
     outs:
       - runs/table2.ipynb
       - figures/table2.md:
@@ -80,18 +79,21 @@ stages:
       - lain/marl/__init__.py
       - lain/marl/acting.py
       - lain/marl/actors.py
-      - lain/marl/buffer.py
       - lain/marl/checkpoint.py
       - lain/marl/critic.py
-      - lain/marl/fast.py
-      - lain/marl/flat.py
       - lain/marl/happo.py
-      - lain/marl/policy.py
-      - lain/marl/tanh.py
+      - lain/marl/rollout.py
+      - lain/marl/speed/__init__.py
+      - lain/marl/speed/compiled_acting.py
+      - lain/marl/speed/flat.py
+      - lain/marl/speed/tanh.py
       - lain/marl/train.py
+      - lain/method_info.py
       - lain/methods.py
       - lain/obs_rule.py
+      - lain/outcomes.py
       - lain/plots.py
+      - lain/stats.py
       - lain/theme.py
       - lain/world.py
     outs:
@@ -134,18 +136,21 @@ stages:
       - lain/marl/__init__.py
       - lain/marl/acting.py
       - lain/marl/actors.py
-      - lain/marl/buffer.py
       - lain/marl/checkpoint.py
       - lain/marl/critic.py
-      - lain/marl/fast.py
-      - lain/marl/flat.py
       - lain/marl/happo.py
-      - lain/marl/policy.py
-      - lain/marl/tanh.py
+      - lain/marl/rollout.py
+      - lain/marl/speed/__init__.py
+      - lain/marl/speed/compiled_acting.py
+      - lain/marl/speed/flat.py
+      - lain/marl/speed/tanh.py
       - lain/marl/train.py
+      - lain/method_info.py
       - lain/methods.py
       - lain/obs_rule.py
+      - lain/outcomes.py
       - lain/plots.py
+      - lain/stats.py
       - lain/theme.py
       - lain/world.py
     outs:
@@ -202,15 +207,16 @@ stages:
       - lain/marl/__init__.py
       - lain/marl/acting.py
       - lain/marl/actors.py
-      - lain/marl/buffer.py
       - lain/marl/checkpoint.py
       - lain/marl/critic.py
-      - lain/marl/fast.py
-      - lain/marl/flat.py
       - lain/marl/happo.py
-      - lain/marl/policy.py
-      - lain/marl/tanh.py
+      - lain/marl/rollout.py
+      - lain/marl/speed/__init__.py
+      - lain/marl/speed/compiled_acting.py
+      - lain/marl/speed/flat.py
+      - lain/marl/speed/tanh.py
       - lain/marl/train.py
+      - lain/outcomes.py
       - lain/theme.py
       - lain/world.py
     outs:
@@ -246,15 +252,16 @@ stages:
       - lain/marl/__init__.py
       - lain/marl/acting.py
       - lain/marl/actors.py
-      - lain/marl/buffer.py
       - lain/marl/checkpoint.py
       - lain/marl/critic.py
-      - lain/marl/fast.py
-      - lain/marl/flat.py
       - lain/marl/happo.py
-      - lain/marl/policy.py
-      - lain/marl/tanh.py
+      - lain/marl/rollout.py
+      - lain/marl/speed/__init__.py
+      - lain/marl/speed/compiled_acting.py
+      - lain/marl/speed/flat.py
+      - lain/marl/speed/tanh.py
       - lain/marl/train.py
+      - lain/outcomes.py
       - lain/theme.py
       - lain/world.py
     outs:
@@ -292,15 +299,16 @@ stages:
       - lain/marl/__init__.py
       - lain/marl/acting.py
       - lain/marl/actors.py
-      - lain/marl/buffer.py
       - lain/marl/checkpoint.py
       - lain/marl/critic.py
-      - lain/marl/fast.py
-      - lain/marl/flat.py
       - lain/marl/happo.py
-      - lain/marl/policy.py
-      - lain/marl/tanh.py
+      - lain/marl/rollout.py
+      - lain/marl/speed/__init__.py
+      - lain/marl/speed/compiled_acting.py
+      - lain/marl/speed/flat.py
+      - lain/marl/speed/tanh.py
       - lain/marl/train.py
+      - lain/outcomes.py
       - lain/theme.py
       - lain/world.py
     outs:
@@ -338,22 +346,24 @@ stages:
         - lain/energy.py
         - lain/env.py
         - lain/evaluate.py
+        - lain/evaluate_runs.py
         - lain/experiments.py
         - lain/marl/__init__.py
         - lain/marl/acting.py
         - lain/marl/actors.py
-        - lain/marl/buffer.py
         - lain/marl/checkpoint.py
         - lain/marl/critic.py
-        - lain/marl/fast.py
-        - lain/marl/flat.py
         - lain/marl/happo.py
-        - lain/marl/policy.py
-        - lain/marl/tanh.py
+        - lain/marl/rollout.py
+        - lain/marl/speed/__init__.py
+        - lain/marl/speed/compiled_acting.py
+        - lain/marl/speed/flat.py
+        - lain/marl/speed/tanh.py
         - lain/marl/train.py
+        - lain/method_info.py
         - lain/methods.py
         - lain/obs_rule.py
-        - lain/results.py
+        - lain/outcomes.py
         - lain/world.py
         - models/happo/${item.policy}
         - models/dhappo/${item.policy}
@@ -387,22 +397,24 @@ stages:
       - lain/energy.py
       - lain/env.py
       - lain/evaluate.py
+      - lain/evaluate_runs.py
       - lain/experiments.py
       - lain/marl/__init__.py
       - lain/marl/acting.py
       - lain/marl/actors.py
-      - lain/marl/buffer.py
       - lain/marl/checkpoint.py
       - lain/marl/critic.py
-      - lain/marl/fast.py
-      - lain/marl/flat.py
       - lain/marl/happo.py
-      - lain/marl/policy.py
-      - lain/marl/tanh.py
+      - lain/marl/rollout.py
+      - lain/marl/speed/__init__.py
+      - lain/marl/speed/compiled_acting.py
+      - lain/marl/speed/flat.py
+      - lain/marl/speed/tanh.py
       - lain/marl/train.py
+      - lain/method_info.py
       - lain/methods.py
       - lain/obs_rule.py
-      - lain/results.py
+      - lain/outcomes.py
       - lain/world.py
       - models/fig4
     outs:
@@ -435,22 +447,24 @@ stages:
       - lain/energy.py
       - lain/env.py
       - lain/evaluate.py
+      - lain/evaluate_runs.py
       - lain/experiments.py
       - lain/marl/__init__.py
       - lain/marl/acting.py
       - lain/marl/actors.py
-      - lain/marl/buffer.py
       - lain/marl/checkpoint.py
       - lain/marl/critic.py
-      - lain/marl/fast.py
-      - lain/marl/flat.py
       - lain/marl/happo.py
-      - lain/marl/policy.py
-      - lain/marl/tanh.py
+      - lain/marl/rollout.py
+      - lain/marl/speed/__init__.py
+      - lain/marl/speed/compiled_acting.py
+      - lain/marl/speed/flat.py
+      - lain/marl/speed/tanh.py
       - lain/marl/train.py
+      - lain/method_info.py
       - lain/methods.py
       - lain/obs_rule.py
-      - lain/results.py
+      - lain/outcomes.py
       - lain/world.py
       - models/happo-derived/default
       - models/dhappo-derived/default
@@ -490,19 +504,22 @@ stages:
       - lain/marl/__init__.py
       - lain/marl/acting.py
       - lain/marl/actors.py
-      - lain/marl/buffer.py
       - lain/marl/checkpoint.py
       - lain/marl/critic.py
-      - lain/marl/fast.py
-      - lain/marl/flat.py
       - lain/marl/happo.py
-      - lain/marl/latent.py
-      - lain/marl/policy.py
-      - lain/marl/tanh.py
+      - lain/marl/rollout.py
+      - lain/marl/speed/__init__.py
+      - lain/marl/speed/compiled_acting.py
+      - lain/marl/speed/flat.py
+      - lain/marl/speed/tanh.py
       - lain/marl/train.py
+      - lain/method_info.py
       - lain/methods.py
       - lain/obs_rule.py
+      - lain/outcomes.py
       - lain/robustness.py
+      - lain/tools/__init__.py
+      - lain/tools/latent.py
       - lain/world.py
       - models/happo/default
       - models/dhappo/default
@@ -542,19 +559,22 @@ stages:
       - lain/marl/__init__.py
       - lain/marl/acting.py
       - lain/marl/actors.py
-      - lain/marl/buffer.py
       - lain/marl/checkpoint.py
       - lain/marl/critic.py
-      - lain/marl/fast.py
-      - lain/marl/flat.py
       - lain/marl/happo.py
-      - lain/marl/latent.py
-      - lain/marl/policy.py
-      - lain/marl/tanh.py
+      - lain/marl/rollout.py
+      - lain/marl/speed/__init__.py
+      - lain/marl/speed/compiled_acting.py
+      - lain/marl/speed/flat.py
+      - lain/marl/speed/tanh.py
       - lain/marl/train.py
+      - lain/method_info.py
       - lain/methods.py
       - lain/obs_rule.py
+      - lain/outcomes.py
       - lain/robustness.py
+      - lain/tools/__init__.py
+      - lain/tools/latent.py
       - lain/world.py
       - models/happo/default
       - models/dhappo/default
@@ -571,38 +591,15 @@ stages:
       - runs/resolved/sections/training.json
       - notebooks/fig4.ipynb
       - lain/__init__.py
-      - lain/assigners.py
       - lain/atomic.py
-      - lain/auction.py
-      - lain/baselines.py
-      - lain/bounds.py
-      - lain/channel.py
       - lain/config.py
-      - lain/decision_kernels.py
-      - lain/decisions.py
-      - lain/deps.py
-      - lain/energy.py
-      - lain/env.py
-      - lain/evaluate.py
       - lain/experiments.py
-      - lain/marl/__init__.py
-      - lain/marl/acting.py
-      - lain/marl/actors.py
-      - lain/marl/buffer.py
-      - lain/marl/checkpoint.py
-      - lain/marl/critic.py
-      - lain/marl/fast.py
-      - lain/marl/flat.py
-      - lain/marl/happo.py
-      - lain/marl/policy.py
-      - lain/marl/tanh.py
-      - lain/marl/train.py
-      - lain/methods.py
-      - lain/obs_rule.py
+      - lain/method_info.py
+      - lain/outcomes.py
       - lain/plots.py
       - lain/results.py
+      - lain/stats.py
       - lain/theme.py
-      - lain/world.py
       - models/fig4
     outs:
       - runs/fig4.ipynb
@@ -621,38 +618,15 @@ stages:
         - runs/resolved/sweeps/${item}.json
         - notebooks/${item}.ipynb
         - lain/__init__.py
-        - lain/assigners.py
         - lain/atomic.py
-        - lain/auction.py
-        - lain/baselines.py
-        - lain/bounds.py
-        - lain/channel.py
         - lain/config.py
-        - lain/decision_kernels.py
-        - lain/decisions.py
-        - lain/deps.py
-        - lain/energy.py
-        - lain/env.py
-        - lain/evaluate.py
         - lain/experiments.py
-        - lain/marl/__init__.py
-        - lain/marl/acting.py
-        - lain/marl/actors.py
-        - lain/marl/buffer.py
-        - lain/marl/checkpoint.py
-        - lain/marl/critic.py
-        - lain/marl/fast.py
-        - lain/marl/flat.py
-        - lain/marl/happo.py
-        - lain/marl/policy.py
-        - lain/marl/tanh.py
-        - lain/marl/train.py
-        - lain/methods.py
-        - lain/obs_rule.py
+        - lain/method_info.py
+        - lain/outcomes.py
         - lain/plots.py
         - lain/results.py
+        - lain/stats.py
         - lain/theme.py
-        - lain/world.py
         - results/${item}
       outs:
         - runs/${item}.ipynb
@@ -674,42 +648,21 @@ stages:
       - runs/resolved/sections/evaluation.json
       - notebooks/report.ipynb
       - lain/__init__.py
-      - lain/assigners.py
       - lain/atomic.py
-      - lain/auction.py
-      - lain/baselines.py
-      - lain/bounds.py
-      - lain/channel.py
       - lain/claims.py
       - lain/config.py
-      - lain/decision_kernels.py
-      - lain/decisions.py
-      - lain/deps.py
-      - lain/energy.py
-      - lain/env.py
-      - lain/evaluate.py
       - lain/experiments.py
       - lain/machine.py
-      - lain/marl/__init__.py
-      - lain/marl/acting.py
-      - lain/marl/actors.py
-      - lain/marl/buffer.py
-      - lain/marl/checkpoint.py
-      - lain/marl/critic.py
-      - lain/marl/fast.py
-      - lain/marl/flat.py
-      - lain/marl/happo.py
-      - lain/marl/policy.py
-      - lain/marl/tanh.py
-      - lain/marl/train.py
-      - lain/methods.py
-      - lain/obs_rule.py
+      - lain/method_info.py
+      - lain/outcomes.py
       - lain/plots.py
       - lain/readme.py
       - lain/results.py
       - lain/runstatus.py
+      - lain/stats.py
+      - lain/tables.py
       - lain/theme.py
-      - lain/world.py
+      - lain/verdicts.py
       - results/fig5
       - results/fig6
       - results/fig7

@@ -104,13 +104,15 @@ baselines:                    # set once from the paper's wording (Sec. V), neve
                               # round that improves nothing
     seed: 0                   # the random directions' seed (fixed: the search is deterministic)
 
-training:                     # HAPPO / D-HAPPO (model.md §10); HARL's HAPPO defaults where the paper is silent
-  decision: task              # model.md §10: task = one decision per task, in sub-steps (every UAV's
-                              # j-th task together, in the nodes' admission order), each seeing its task
-                              # and per destination what the slot's earlier admissions left there; slot
-                              # = an agent's k_pull tasks at once from the slot's observation (the
-                              # earlier design: it stayed at the state-blind mixture's level; docs/learners.md,
-                              # "Training settings")
+training:                     # HAPPO / D-HAPPO (model.md §10); HARL's HAPPO defaults where the paper is silent.
+                              # One decision is one pulled task, in sub-steps (every UAV's j-th task of a slot
+                              # together, in the nodes' admission order), each seeing its task and per
+                              # destination what the slot's earlier admissions left there; the actor's head
+                              # scores each destination from its row and the task's size and time to deadline,
+                              # and D-HAPPO draws its latent afresh per decision. The designs measured against
+                              # these on the validation episodes and rejected (an agent's tasks of a slot at
+                              # once, log input scales, a head without the task, latents shared in a slot)
+                              # are in docs/learners.md with the commit where their code last lived
   observation: paper          # model.md §10: what a decision sees. paper = Eq. 36's raw quantities for the
                               # task at hand (per destination the link's rate alone on its band, the
                               # distance, the compute queue W and the uploads admitted this slot, the CPU
@@ -120,17 +122,6 @@ training:                     # HAPPO / D-HAPPO (model.md §10); HARL's HAPPO de
                               # per destination (upload at the share, slack, admissible, energy): a fixed
                               # rule on it (obs-rule) already scores what a learner scores; kept as the
                               # train_derived rows of the learners tables
-  input_scale: linear         # model.md §10: how the networks read the paper observation's positive raw
-                              # quantities: linear = as observed; log / soft_log = ln(1 + x / u) (u 1/100 of
-                              # each quantity's reference, or the reference). Chosen on the validation
-                              # episodes (docs/learners.md, "The observation's arithmetic"): both log scales
-                              # learned slower and to lower plateaus (-1.3 to -10 points at 2 MHz, -4 at 8 UAVs)
-  dest_inputs: row_task       # model.md §10: what the per-destination head reads besides the actor's
-                              # features: row = the destination's row; row_task = the row and the task's size
-                              # and time to deadline. Chosen on the validation episodes (docs/learners.md,
-                              # "The observation's arithmetic"): at the plateau +0.4 +- 0.2 points at 2 MHz,
-                              # +0.0 at 8 UAVs, +0.2 at 6 for HAPPO, +0.8 at 6 for D-HAPPO (its seeds within
-                              # 0.2 of each other); never lower
   credit: agent               # model.md §10: whose reward a decision is credited with. agent = each
                               # UAV's own, the paper's R_n (Eq. 38 of the task it decided), the critic
                               # one value head per UAV; team = the mean over the UAVs, one value (the
@@ -181,19 +172,11 @@ training:                     # HAPPO / D-HAPPO (model.md §10); HARL's HAPPO de
   activation: tanh            # model.md §10
   latent_dim: 32              # model.md §10
   diffusion_steps: 5          # model.md §10: K
-  latent_share: decision      # model.md §10: a latent z_K per decision (the paper's), or shared by an agent's
-                              # decisions in a slot (agent) or by the team's (team). On validation the shared
-                              # ones tie or trail: -0.5 +- 0.3 (team) and -0.6 +- 0.3 (agent) at the plateau at
-                              # 6 UAVs, -0.4 +- 1.2 and +0.3 +- 2.9 at 8 (docs/learners.md, "A latent shared")
   diffusion_loss_weight: 0.01 # model.md §10: small auxiliary weight (0 allowed) of L_diff (Eq. 40), whose target
                               # is the latent the action was decoded from, weighted by positive advantage
   max_grad_norm: 10.0         # HARL default
   huber_delta: 10.0           # HARL default (Huber value loss, clipped: use_clipped_value_loss)
   value_norm: true            # HARL default (ValueNorm, beta 0.99999)
-  action_aggregation: prod    # HARL default: an agent's ratio (and its factor) is its joint action's, the
-                              # product over its active task slots; `mean` (HARL's other option) averages
-                              # the per-slot ratios. With 5 epochs x minibatch 128 the joint ratios of
-                              # ~15 slots drift far from 1 and the factor M of a few samples explodes
   checkpoint_every_updates: 2 # and at the end; atomic writes; a rerun resumes from the checkpoint
   eval_every_updates: 3       # and at the end: the deterministic policy on the validation episodes
                               # (evaluation.validation_seed, evaluation.episodes) -> curve.csv val_*

@@ -1,32 +1,60 @@
 """Assigners: the large timescale, every `epoch_slots` inside the env (model.md §8-9).
 
-An assigner maps the env's state to a target area per (env, UAV). Here: Alg. 1's estimate and
-the bids it gives (`estimate`, `place_values`, `auction_values`), the auction assigners (`vcg`,
-`paper-greedy`, on the mechanism of lain/auction.py), GM-SP's nearest area, MU-SO's and LB-RBO's
-matchings; `ASSIGNERS` names them all and `resolve_assigner` turns a name into one. The env
-imports this module; nothing here imports the env (it only reads the env passed in).
+An assigner maps what the env shows at an epoch boundary (`EpochView`: where the UAVs are,
+each node's remaining work, the tasks waiting in each area's queue) to a target area per (env,
+UAV). Here: Alg. 1's estimate and the bids it gives (`estimate`, `place_values`,
+`auction_values`), the auction assigners (`vcg`, `paper-greedy`, on the mechanism of
+lain/auction.py), GM-SP's nearest area, MU-SO's and LB-RBO's matchings; `ASSIGNERS` names them
+all and `resolve_assigner` turns a name into one. The env imports this module; nothing here
+imports the env.
 """
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Callable, Union
+from dataclasses import dataclass
+from typing import Callable, Union
 
 import numpy as np
 
 from lain.auction import paper_greedy, vcg_assignment
 from lain.channel import spectral_efficiency, station_gain
 from lain.config import ASSIGNERS as ASSIGNER_NAMES, Scenario
+from lain.world import World
 
-if TYPE_CHECKING:
-    from lain.env import BatchedEnv
-
-__all__ = ["Assigner", "ASSIGNERS", "resolve_assigner", "nearest_area", "estimate",
+__all__ = ["Assigner", "EpochView", "ASSIGNERS", "resolve_assigner", "nearest_area", "estimate",
            "uav_task_rate", "place_values", "auction_values", "make_auction_assigner", "mu_so_assigner",
            "lb_rbo_assigner"]
 
-Assigner = Callable[["BatchedEnv"], np.ndarray]   # env -> target area per (env, UAV)
 
 
-def nearest_area(env: "BatchedEnv") -> np.ndarray:
+@dataclass(frozen=True)
+class EpochView:
+    """What an assigner reads at an epoch boundary (BatchedEnv.epoch_view()): read-only."""
+    scenario: Scenario
+    world: World
+    t: int                           # the slot
+    pos: np.ndarray                  # (E, U, 2) the UAVs' positions
+    work: np.ndarray                 # (E, N) each node's remaining work W, seconds
+    target: np.ndarray               # (E, U) the areas assigned until now
+    queued_tasks: Callable[..., tuple]   # () -> (bits, arrival_s, deadline_s, weight), each
+                                         # (E, M, n): the tasks waiting in each area's queue
+
+    @property
+    def n_envs(self) -> int:
+        return self.pos.shape[0]
+
+    @property
+    def n_agents(self) -> int:
+        return self.pos.shape[1]
+
+    @property
+    def n_areas(self) -> int:
+        return len(self.world.area_xy)
+
+
+Assigner = Callable[[EpochView], np.ndarray]   # the epoch's view -> target area per (env, UAV)
+
+
+def nearest_area(env: EpochView) -> np.ndarray:
     """Each UAV to the area whose centre is nearest (GM-SP's assignment)."""
     d = np.linalg.norm(env.pos[:, :, None, :] - env.world.area_xy[None, None], axis=-1)
     return d.argmin(axis=-1)
@@ -107,7 +135,7 @@ def place_values(s_est, e_est, rate, e_fly, stay_s, n_places, gamma1, gamma2, be
     return np.minimum.accumulate(values, axis=-1)         # guard against rounding: non-increasing
 
 
-def auction_values(env) -> np.ndarray:
+def auction_values(env: EpochView) -> np.ndarray:
     """Per env, the (U, M, places) bid values of Alg. 1 + model.md §8 at the env's current state."""
     sc, w = env.scenario, env.world
     asg, ch, f = sc.assignment, sc.channel, sc.flight
@@ -155,7 +183,7 @@ def make_auction_assigner(name: str, scenario):
     """The env's assigner for `vcg` (exact welfare maximum) or `paper-greedy` (Alg. 2)."""
     places = scenario.assignment.capacity or scenario.n_uavs
 
-    def assign(env: "BatchedEnv") -> np.ndarray:
+    def assign(env: EpochView) -> np.ndarray:
         values = auction_values(env)
         out = np.empty((env.n_envs, env.n_agents), np.int64)
         for e in range(env.n_envs):
@@ -172,13 +200,13 @@ def make_auction_assigner(name: str, scenario):
 
 
 # --- MU-SO and LB-RBO's matchings (their offloaders are in lain/baselines.py) ------------
-def _match(env: "BatchedEnv", values: np.ndarray, places: int) -> np.ndarray:
+def _match(env: EpochView, values: np.ndarray, places: int) -> np.ndarray:
     """Welfare-maximising matching per env; a UAV left unassigned keeps its current area."""
     out = np.stack([vcg_assignment(values[e], places) for e in range(env.n_envs)])
     return np.where(out >= 0, out, env.target)
 
 
-def mu_so_assigner(env: "BatchedEnv") -> np.ndarray:
+def mu_so_assigner(env: EpochView) -> np.ndarray:
     """Max-utility matching: score = w_p proximity + w_u urgency, areas shared evenly.
 
     proximity = 1 - distance / region diagonal; urgency of an area = sum over its waiting tasks
@@ -197,7 +225,7 @@ def mu_so_assigner(env: "BatchedEnv") -> np.ndarray:
     return _match(env, score, places=-(-env.n_agents // env.n_areas))
 
 
-def lb_rbo_assigner(env: "BatchedEnv") -> np.ndarray:
+def lb_rbo_assigner(env: EpochView) -> np.ndarray:
     """Spread UAVs by area load: the (k+1)-th UAV of an area is worth load / (k + 1) tasks
     (load = arrival rate x epoch + waiting tasks), less the arrivals it misses while flying
     there; the assignment maximising the total is solved exactly (Hungarian)."""

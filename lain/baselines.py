@@ -14,6 +14,7 @@ import numpy as np
 import pandas as pd
 
 from lain.config import Params
+from lain.decisions import Candidates, candidates, commit
 from lain.env import BatchedEnv, Step, run
 
 Offloader = Callable[[BatchedEnv, Step], np.ndarray]
@@ -139,28 +140,21 @@ def coord_greedy(env: BatchedEnv, step: Step) -> np.ndarray:
 
     Order: the slot's tasks are decided one at a time in (task slot, UAV index) order, the
     env's FIFO order at every node (lain/env.py `_admit`), so each decision joins the end of its
-    node's queue. For each task, the allowed destination that meets the deadline with the
-    earliest finish wins (ties within 1 ns: least energy); a task no destination can finish in
-    time runs "local", where it is dropped as late without using bandwidth. Counted per
-    (env, node) over the slot's earlier choices: W at the slot start, the compute time already
-    added, and the number n of uploads it receives. With n uploads each gets B / n, so task j
-    finishes at t0 + n u_j + W + SC_j (u_j: full-band upload d / (B se); SC_j: the compute
-    c d / f of the tasks before it and its own, Eq. 19-20); an upload is admitted only if it
-    and every upload already admitted on that node still meet their deadlines with n + 1 (a
-    per-node cap on n). These are the env's own formulas and admission rule, so what
-    coord-greedy admits the env admits (up to float round-off).
+    node's queue. For each task, the allowed destination that the env would admit it at
+    (lain.decisions.candidates, with every queue as the slot's earlier choices left it) with the earliest
+    finish wins (ties within 1 ns: least energy); a task no destination would admit runs
+    "local", where it is dropped as late without using bandwidth. These are the env's own
+    formulas and admission rule, so what coord-greedy admits the env admits.
     """
     v = env.slot_view()
     sc = env.scenario
     E, U, K, N = env.n_envs, env.n_agents, env.k_pull, env.n_nodes
     t0, band, cpb, p_tx = v.now_s, sc.channel.bandwidth_hz, sc.task.cycles_per_bit, \
         sc.channel.tx_power_w
-    w0 = v.work_s
-    svc_sum = np.zeros((E, N))
-    n_up, n_cap = np.zeros((E, N)), np.full((E, N), np.inf)
+    work = v.work_s.copy()                                      # the queues as choices fill them
+    n_up, cap = np.zeros((E, N)), np.full((E, N), np.inf)
     out = np.zeros((E, U, K), np.int64)
     ei = np.arange(E)
-    eps = 1e-9
     for j in range(K):
         if not v.active[:, :, j].any():
             break                                                # active slots are a prefix
@@ -175,23 +169,17 @@ def coord_greedy(env: BatchedEnv, step: Step) -> np.ndarray:
             bits, dl = v.bits[:, u, j, None], v.deadline_s[:, u, j, None]
             up = np.where(remote, bits / (band * se), 0.0)       # full-band upload time
             svc = bits * cpb / hz
-            n_new = n_up[:, nodes] + remote
-            finish = t0 + w0[:, nodes] + n_new * up + svc_sum[:, nodes] + svc
-            ok = avail & (finish <= dl - eps) & (n_new <= n_cap[:, nodes])
-            f = np.where(ok, finish, np.inf)
+            c = candidates(work[:, nodes], n_up[:, nodes], cap[:, nodes], svc, up, dl, t0)
+            ok = avail & c.ok
+            f = np.where(ok, c.t_cp, np.inf)
             tie = ok & (f <= f.min(axis=1, keepdims=True) + 1e-9)
-            energy = kap * hz ** 2 * bits * cpb + p_tx * n_new * up
+            energy = kap * hz ** 2 * bits * cpb + p_tx * c.n_new * up
             choice = np.where(tie, energy, np.inf).argmin(axis=1)
             adm = act & ok.any(axis=1)
             out[:, u, j] = np.where(adm, choice, 0)
-            e, c = ei[adm], choice[adm]
-            n = nodes[c]
-            svc_sum[e, n] += svc[e, c]
-            n_up[e, n] += remote[c]
-            pu = up[e, c]                                        # its own full-band upload
-            room = dl[e, 0] - t0 - w0[e, n] - svc_sum[e, n] - eps
-            lim = np.floor(np.divide(room, pu, out=np.full_like(pu, np.inf), where=pu > 0))
-            n_cap[e, n] = np.minimum(n_cap[e, n], lim)
+            e, ch = ei[adm], choice[adm]
+            chosen = Candidates(*(x[e, ch] for x in c))
+            commit(work, n_up, cap, (e, nodes[ch]), chosen, slice(None))
     return out
 
 

@@ -1,7 +1,7 @@
 """`python -m lain.bench {env,auction,train,bound,learn} [--json]`: printed as a table.
 
 env, auction, train, bound: throughput. learn: env-steps and wall time until the learners'
-validation completion reaches LB-RBO's and the coordinated greedy's (lain/marl/learn_bench.py).
+validation completion reaches LB-RBO's and the coordinated greedy's (lain/tools/learn_bench.py).
 
 Benchmarks measure; tests assert behaviour. Numbers are medians of repeats measured in one run,
 so that ratios are meaningful on a noisy machine.
@@ -186,12 +186,12 @@ def main(argv=None) -> int:
     elif args.what == "auction":
         result = bench_auction()
     elif args.what == "train":
-        from lain.marl.bench import bench_train as run
+        from lain.tools.train_bench import bench_train as run
         result = run(args.json, methods=tuple(args.method or ("happo", "dhappo")),
                      overrides=overrides, reference=args.reference, repeats=args.repeats,
                      updates=args.updates)
     elif args.what == "learn":
-        from lain.marl.learn_bench import bench_learn
+        from lain.tools.learn_bench import bench_learn
         result = bench_learn(alone=args.alone, methods=tuple(args.method or ("happo", "dhappo")),
                              seeds=tuple(args.seeds), steps=args.steps, workers=args.workers,
                              overrides=overrides)

@@ -6,10 +6,11 @@
   conditions no run trained on). Evaluation only: nothing is trained.
 - `evaluate_diversity` (the diversity stage, results/diversity.csv): the same checkpoints on
   the default setting's test episodes, each decision's action entropy and what D-HAPPO's
-  latent adds to it (lain.marl.latent).
+  latent adds to it (lain.tools.latent).
 
-Apart from lain.results so that the evaluate and report stages do not run (and so do not
-depend on) lain.robustness or lain.marl.latent; lain.results reads these files back.
+Apart from lain.evaluate_runs (the other evaluate stages' runs) so that the evaluate and report
+stages do not run (and so do not depend on) lain.robustness or lain.tools.latent; lain.results
+reads these files back.
 """
 from __future__ import annotations
 
@@ -90,7 +91,7 @@ def evaluate_diversity(params: Params, models_dir: str | Path = MODELS,
                        require_checkpoints: bool = True):
     """The decision-diversity claim's measure: each default-policy checkpoint plays the default
     setting's test episodes deterministically, as the evaluate stage plays it, recording every
-    decision (lain.marl.latent.DecisionRecorder); then per decision the entropy of its
+    decision (lain.tools.latent.DecisionRecorder); then per decision the entropy of its
     distribution over destinations (D-HAPPO's: the mixture over `diversity.latent_draws`
     latents) and what the latent adds (mutual information I(a; z | o)), pooled over the UAVs.
     One row per (method, train_seed), with the completion ratio of that play."""
@@ -98,7 +99,7 @@ def evaluate_diversity(params: Params, models_dir: str | Path = MODELS,
 
     from lain.evaluate import evaluate
     from lain.marl import load_policy
-    from lain.marl.latent import DecisionRecorder
+    from lain.tools.latent import DecisionRecorder
     from lain.methods import get
 
     ev, div = params.evaluation, params.diversity

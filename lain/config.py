@@ -172,14 +172,6 @@ class Scenario(Strict):
         """Destinations per task: 0 = local, 1..U-1 the other UAVs, then TBSs, then ABS."""
         return self.n_nodes
 
-    @property
-    def hover_power_w(self) -> float:
-        """Eq. 4 evaluated on this scenario's airframe (35.0 W with Table II's values)."""
-        from lain.energy import hover_power_w
-        f = self.flight
-        return hover_power_w(f.mass_kg, f.gravity, f.propeller_radius_m, f.n_propellers,
-                             f.air_density)
-
 
 # --- methods --------------------------------------------------------------------------------
 class MuSo(Strict):
@@ -226,44 +218,21 @@ class Training(Strict):
     activation: Literal["tanh", "relu", "sigmoid", "selu", "leaky_relu"]
     latent_dim: int = Field(ge=1)
     diffusion_steps: int = Field(ge=1)
-    # Which decisions one diffusion latent z_K serves (model.md §10): decision = a fresh draw
-    # for every decision; agent = one per agent per slot, shared by that agent's decisions in
-    # the slot; team = one per slot, shared by every agent's decisions. A latent drawn afresh
-    # per decision makes a mixture of categoricals, itself a categorical; a shared one can
-    # correlate the decisions it serves.
-    latent_share: Literal["decision", "agent", "team"] = "decision"
     diffusion_loss_weight: float = Field(ge=0)
     max_grad_norm: float = Field(gt=0)
     huber_delta: float = Field(gt=0)
     value_norm: bool
-    # How an agent's ratio over its k_pull task slots aggregates (HARL's action_aggregation):
-    # prod = the joint action's ratio (HARL's default), mean = mean of the per-slot ratios.
-    action_aggregation: Literal["prod", "mean"] = "prod"
-    # The actor's output layer: per_slot = one Linear to n_dest x k_pull logits (each task slot
-    # its own weights); shared = one small head applied to every slot with its task's features.
-    actor_head: Literal["per_slot", "shared"] = "per_slot"
-    # What one decision is (model.md §10): slot = an agent's k_pull tasks at once, one head per
-    # task slot; task = one task, in sub-steps (every UAV's j-th task together, in the order the
-    # nodes admit them), seeing per destination what the slot's earlier admissions left there.
-    decision: Literal["slot", "task"] = "slot"
-    substep_gamma: float = Field(default=1.0, ge=0, le=1)   # discount between one slot's decisions
-    # Whose reward a decision is credited with (model.md §10): team = the mean over the agents,
-    # one value; agent = each UAV's own (the paper's R_n), the critic one value per agent.
-    credit: Literal["team", "agent"] = "team"
-    # What a per-task decision sees (model.md §10): paper = the raw quantities of Eq. 36 (rates,
+    # One decision is one pulled task (model.md §10), decided in sub-steps: every UAV's j-th
+    # task of a slot together, in the order the nodes admit them, each seeing its task and per
+    # destination what the slot's earlier admissions left there.
+    substep_gamma: float = Field(default=0.0, ge=0, le=1)   # discount between one slot's decisions
+    # Whose reward a decision is credited with (model.md §10): agent = each UAV's own (the
+    # paper's R_n), the critic one value per agent; team = the mean over the agents, one value.
+    credit: Literal["team", "agent"] = "agent"
+    # What a decision sees (model.md §10): paper = the raw quantities of Eq. 36 (rates,
     # distances, queues, CPU speeds, the task); derived = what the env's completion and
     # admission formulas say each destination would give (upload at the share, slack, ...).
-    observation: Literal["paper", "derived"] = "derived"
-    # How the actors and the critic read the paper observation's positive raw quantities
-    # (model.md §10; lain.decisions.log_columns): linear = as observed; log, soft_log = ln(1 + x
-    # / unit) (unit 1/100 of the quantity's reference, or the reference), so that ratios and
-    # products of them are sums. The observation itself is unchanged.
-    input_scale: Literal["linear", "log", "soft_log"] = "linear"
-    # What the per-destination head scores a destination from besides the actor's features
-    # (lain.marl.actors.DestHead): row = its row of the observation; row_task = that row and
-    # the task's size and time to deadline. Per-task decisions only (the slot design has no
-    # per-destination head).
-    dest_inputs: Literal["row", "row_task"] = "row"
+    observation: Literal["paper", "derived"] = "paper"
     checkpoint_every_updates: int = Field(ge=1)
     eval_every_updates: int = Field(default=0, ge=0)   # validation curve every N updates; 0: none
     torch_threads: int = Field(ge=1)
@@ -367,7 +336,7 @@ class Robustness(Strict):
 
 
 class Diversity(Strict):
-    """The decision-diversity measure (lain.marl.latent.policy_diversity): latents drawn per
+    """The decision-diversity measure (lain.tools.latent.policy_diversity): latents drawn per
     decision for D-HAPPO's mixture, and the seed of those draws."""
     latent_draws: int = Field(default=32, ge=1)
     seed: int = Field(default=0, ge=0)

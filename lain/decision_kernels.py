@@ -1,26 +1,49 @@
-"""The per-task decisions' bookkeeping, compiled (numba): a sub-step's observation (derived or
-paper), the critic's paper state, the admission of a sub-step's choices, and a linear rule on
-the derived observation played over a whole slot (lain.obs_rule's offloader).
+"""The per-task decisions' bookkeeping, compiled (numba): the admission rule (`admit_task`, which
+the env's FIFO pass also calls), a sub-step's observation (derived or paper), the critic's
+paper state, the admission of a sub-step's choices, and a linear rule on the derived
+observation played over a whole slot (lain.obs_rule's offloader).
 
 Each function is the numpy reference in lain.decisions (`SlotDecisions.observe`,
 `observe_paper`, `state_paper`, `admit`) written as loops over (env, UAV, destination), with
 the same float64 expressions in the same order and no fastmath, so that their results are
 equal bit for bit (tests/test_fast.py): a sub-step has a handful of tiny decisions, and in numpy
 its ~40 calls of a few microseconds each cost more than their arithmetic. The learners' whole
-slot (these plus the actors) is lain.marl.fast.
+slot (these plus the actors) is lain.marl.speed.compiled_acting.
 """
 from __future__ import annotations
 
 import numpy as np
 from numba import njit
 
-from lain.decisions import CLIP, CPU_REF, SlotDecisions, layout_of
-from lain.env import SIZE_REF
+from lain.decisions import (CLIP, CPU_REF, DEST_FEATURES, PAPER_DEST_FEATURES, SIZE_REF,
+                            SlotDecisions, layout_of)
 
-__all__ = ["EXACT", "scalars", "decide_slot_rule"]
+__all__ = ["EXACT", "N_FEATURES", "admit_task", "scalars", "decide_slot_rule"]
 
-# error_model="numpy": a division by zero gives inf as in numpy, with no Python exception check.
+# error_model="numpy": a division by zero gives inf as in numpy, with no Python exception check;
+# no fastmath, so that these compute the numpy reference's float64 expressions.
 EXACT = dict(cache=True, error_model="numpy")
+
+# Features per destination row: (derived, paper). A module-level tuple: a constant to numba.
+N_FEATURES = (len(DEST_FEATURES), len(PAPER_DEST_FEATURES))
+
+
+@njit(inline="always", **EXACT)
+def admit_task(q, serve, up, deadline, t0, work, n_up, cap, apply):
+    """The rule, compiled, for one task at queue q of the flat arrays work, n_up, cap: (t_cp,
+    W + s + t0, n', admitted). `apply`: admit it into the queue if it is admitted (else only
+    look)."""
+    w_after = work[q] + serve
+    base = w_after + t0
+    n_new = n_up[q] + (1.0 if up > 0 else 0.0)
+    t_cp = base + n_new * up
+    ok = t_cp <= deadline and n_new <= cap[q]
+    if ok and apply:
+        if up > 0:
+            cap[q] = min(cap[q], (deadline - base) / up)
+        work[q] = w_after
+        n_up[q] = n_new
+    return t_cp, base, n_new, ok
 
 
 def scalars(d: SlotDecisions) -> tuple:
@@ -37,7 +60,9 @@ def observe(j, paper, active, bits, dl, node, remote, rate, hz, kappa, avail, wo
     norm, t / T, k_pull, region)."""
     t0, tau, cpb, p_tx, slack_norm, time, K, region = sc
     E, U, D = rate.shape
-    F = kind.shape[2] + (7 if not paper else 6)
+    N = work.shape[1]
+    work_f, n_up_f, cap_f = work.reshape(-1), n_up.reshape(-1), cap.reshape(-1)
+    F = N_FEATURES[1] if paper else N_FEATURES[0]
     for e in range(E):
         for u in range(U):
             a = active[e, u, j]
@@ -61,13 +86,13 @@ def observe(j, paper, active, bits, dl, node, remote, rate, hz, kappa, avail, wo
                 else:
                     serve = b * cpb / hz[e, u, d]
                     up = b / rate[e, u, d] if remote[u, d] else 0.0
-                    n_new = n_up[e, n] + (1.0 if remote[u, d] else 0.0)
-                    tcp = ((work[e, n] + serve) + t0) + n_new * up
+                    tcp, _, n_new, ok = admit_task(e * N + n, serve, up, dline, t0, work_f,
+                                                   n_up_f, cap_f, False)
                     r[1] = min(n_new * up / tau, CLIP)
                     r[2] = min(work[e, n] / tau, CLIP)
                     r[3] = min(serve / tau, CLIP)
                     r[4] = min(max((dline - tcp) / tau, -CLIP), CLIP)
-                    r[5] = (tcp <= dline) and (n_new <= cap[e, n]) and avail[e, u, d]
+                    r[5] = ok and avail[e, u, d]
                     r[6] = kappa[e, u, d] * hz[e, u, d] ** 2 * b * cpb + p_tx * n_new * up
                     r[7:] = kind[u, d]
             c = D * F
@@ -122,24 +147,20 @@ def state_paper(j, active, bits, dl, work, n_up, node_hz, avail, rate_obs, dist,
 
 @njit(**EXACT)
 def admit(j, choices, active, bits, dl, node, remote, rate, hz, work, n_up, cap, t0, cpb):
-    """SlotDecisions.admit: sub-step j's choices (E, U) in UAV order, the env's rule."""
+    """SlotDecisions.admit: sub-step j's choices (E, U) in UAV order, the env's rule
+    (admit_task)."""
     E, U = choices.shape
+    N = work.shape[1]
+    work_f, n_up_f, cap_f = work.reshape(-1), n_up.reshape(-1), cap.reshape(-1)
     for e in range(E):
         for u in range(U):
             if not active[e, u, j]:
                 continue
             c = choices[e, u]
-            n = node[u, c]
-            b, dline = bits[e, u, j], dl[e, u, j]
+            b = bits[e, u, j]
             up = b / rate[e, u, c] if remote[u, c] else 0.0
-            w_after = work[e, n] + b * cpb / hz[e, u, c]
-            base = w_after + t0
-            n_new = n_up[e, n] + (1.0 if up > 0 else 0.0)
-            if base + n_new * up <= dline and n_new <= cap[e, n]:
-                if up > 0:
-                    cap[e, n] = min(cap[e, n], (dline - base) / up)
-                work[e, n] = w_after
-                n_up[e, n] = n_new
+            admit_task(e * N + node[u, c], b * cpb / hz[e, u, c], up, dl[e, u, j], t0, work_f,
+                       n_up_f, cap_f, True)
 
 
 @njit(**EXACT)
@@ -151,7 +172,7 @@ def _slot_rule(J, active, bits, dl, node, remote, rate, hz, kappa, avail, work, 
     sees `admissible` without the upload cap (an infinite cap: `n_new <= inf` always holds),
     the admission still applies it."""
     E, U, D = rate.shape
-    F = kind.shape[2] + 7
+    F = N_FEATURES[0]
     choices = np.zeros((E, U), np.int64)
     empty = np.zeros((E, U, D))
     seen_cap = np.full(cap.shape, np.inf) if cap_blind else cap

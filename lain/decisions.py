@@ -1,4 +1,4 @@
-"""Per-task decisions within a slot (training.decision: task; model.md §10).
+"""Per-task decisions within a slot (model.md §10): what a decision sees, and its admission.
 
 The paper's action is "the offloading destination for the task currently assigned to UAV n":
 one decision per task. Here a slot's pulled tasks are decided in sub-steps, in the order every
@@ -30,11 +30,21 @@ from __future__ import annotations
 
 import numpy as np
 
-from lain.env import RATE_REF, SIZE_REF, BatchedEnv, _layout
+from typing import TYPE_CHECKING, NamedTuple
+
+if TYPE_CHECKING:
+    from lain.env import BatchedEnv
 
 __all__ = ["DEST_FEATURES", "PAPER_DEST_FEATURES", "OBSERVATIONS", "decision_layout",
            "paper_layout", "paper_state_layout", "layout_of", "decision_dims", "SlotDecisions",
-           "decide_slot", "LOG_UNITS", "log_columns", "state_log_columns"]
+           "decide_slot", "Candidates", "candidates", "commit", "RATE_REF", "SIZE_REF",
+           "named_slices"]
+
+# The observations' fixed scales (these and lain.env.obs_layout): a link rate of 200 Mbit/s
+# (10 MHz at log2(1 + SNR) = 20, the range of the default scenario) and a task of 1 Mbit read
+# as 1.
+RATE_REF = 2.0e8
+SIZE_REF = 1.0e6
 
 # Per destination: usable; upload time at the share it would get, queue wait, compute time
 # (all / tau); slack left at that completion / tau; would be admitted now; energy (J); the
@@ -50,21 +60,60 @@ PAPER_DEST_FEATURES = ("usable", "rate", "distance", "queue", "uploads", "cpu",
                        "is_local", "is_uav", "is_tbs", "is_abs")
 CPU_REF = 1.0e9      # CPU speeds read in GHz (2, 3 and 4 in the default scenario)
 OBSERVATIONS = ("derived", "paper")
-# How a network reads the paper observation's positive raw quantities (training.input_scale):
-# as observed, or each x as ln(1 + x / unit) / ln(1 + 1 / unit) (lain.marl.actors.LogScale).
-# Over the observed range (x >> unit) that is ln x up to a constant and a common factor, so a
-# ratio or product of them (an upload time size / rate, a compute time size / CPU speed) is a
-# sum a linear layer forms; 0 stays 0 and the reference 1 stays 1. The quantities and their information
-# are the observation's: only the scale they are read on changes. The unit is LOG_UNIT of each
-# quantity's own reference (rates / RATE_REF, sizes / SIZE_REF, ...), for the uploads admitted
-# (/ k_pull) 1 / k_pull, so that they read as ln(1 + n), the upload count the task would share.
-# 'log' takes unit 1/100 (logarithmic over the whole observed range); 'soft_log' unit 1 (about
-# linear below the reference, logarithmic above it: it compresses only the long tails, e.g. of
-# queues).
-LOG_UNITS = {"log": 0.01, "soft_log": 1.0}
-# Per destination row, and in the task block, the positive raw quantities read on a log scale.
-_LOG_DEST = ("rate", "distance", "queue", "uploads", "cpu")
-_LOG_TASK = (1, 2)                    # size, time to deadline (0 is the present flag)
+
+
+# --- the admission rule (model.md §3, Eq. 19-20) -----------------------------------------------
+# Does a task sent to a node's FIFO queue still meet its deadline, and every upload admitted
+# there before it? A node's queue holds, within one slot, its compute queue W (seconds of work:
+# the slot start's plus the compute s = d c / f of the tasks admitted so far), the number n of
+# uploads admitted to it (they share its band: each gets B / n), and a cap on that number (the
+# least (D_i - t0 - W_i - s_i) / u_i over its admitted uploads: one more upload would make one
+# of them late). A task of compute time s and full-band upload time u (0 when it runs where it
+# is) would finish at
+#     t_cp = ((W + s) + t0) + n' u,      n' = n + [u > 0],
+# and is admitted iff t_cp <= its deadline and n' <= cap. Admitting it adds s to W, sets n to
+# n' and lowers the cap to (deadline - (W + s + t0)) / u if it uploads. `candidates` and
+# `commit` are the rule in numpy over arrays of tasks (a sub-step's decisions, the coordinated
+# greedy); lain.decision_kernels.admit_task is its compiled twin, one task at a time (the env's
+# FIFO pass, the compiled sub-steps), equal bit for bit (tests/test_admission.py).
+class Candidates(NamedTuple):
+    """What the queues would make of tasks sent to them (arrays of the tasks' shape)."""
+    t_cp: np.ndarray       # completion time, counting the task's own upload share
+    ok: np.ndarray         # admitted: t_cp <= deadline and n' <= cap
+    w_after: np.ndarray    # the compute queue W + s once the task is admitted
+    n_new: np.ndarray      # uploads at the node counting this one, n'
+    own_cap: np.ndarray    # the cap its admission sets: (deadline - base) / u, inf if local
+
+
+def candidates(work, n_up, cap, serve, up, deadline, t0: float) -> Candidates:
+    """The rule, numpy: each task's outcome at its queue's state (`work` W, `n_up` n, `cap`),
+    arrays broadcast together; nothing is changed. `cap` inf: the deadline test alone."""
+    w_after = work + serve
+    base = w_after + t0
+    n_new = n_up + (up > 0)
+    t_cp = base + n_new * up
+    with np.errstate(divide="ignore", invalid="ignore"):
+        own_cap = np.where(up > 0, (deadline - base) / up, np.inf)
+    return Candidates(t_cp, (t_cp <= deadline) & (n_new <= cap), w_after, n_new, own_cap)
+
+
+def commit(work, n_up, cap, where: tuple, c: Candidates, take) -> None:
+    """Admit the candidates `c[take]` (a boolean or index selection of c's arrays) into the
+    queues at `where` (an index into work / n_up / cap per candidate, e.g. (env, node)), in
+    place. The queues at `where` must be distinct: one task per queue at a time."""
+    idx = tuple(np.asarray(x)[take] for x in where)
+    cap[idx] = np.minimum(cap[idx], c.own_cap[take])
+    work[idx] = c.w_after[take]
+    n_up[idx] = c.n_new[take]
+
+
+def named_slices(widths) -> dict[str, slice]:
+    """{name: slice} of consecutive blocks of the given (name, width) pairs."""
+    out, c = {}, 0
+    for name, n in widths:
+        out[name] = slice(c, c + n)
+        c += n
+    return out
 
 
 def decision_layout(n_dest: int, n_agents: int) -> dict[str, slice]:
@@ -72,7 +121,7 @@ def decision_layout(n_dest: int, n_agents: int) -> dict[str, slice]:
     row), the task (present, size / SIZE_REF, time to deadline / (tau x max relative
     deadline)), the sub-step (j / k_pull), this UAV's tasks this slot / k_pull, t / T, and the
     agent's one-hot id."""
-    return _layout([("dest", n_dest * len(DEST_FEATURES)), ("task", 3), ("substep", 1),
+    return named_slices([("dest", n_dest * len(DEST_FEATURES)), ("task", 3), ("substep", 1),
                     ("uav_tasks", 1), ("time", 1), ("agent", n_agents)])
 
 
@@ -82,7 +131,7 @@ def paper_layout(n_dest: int, n_agents: int) -> dict[str, slice]:
     (tau x max relative deadline)), the UAV's position (x, y) / region, its area's valid waiting
     tasks / k_pull, the sub-step (j / k_pull), this UAV's tasks this slot / k_pull, t / T, and
     the agent's one-hot id."""
-    return _layout([("dest", n_dest * len(PAPER_DEST_FEATURES)), ("task", 3), ("position", 2),
+    return named_slices([("dest", n_dest * len(PAPER_DEST_FEATURES)), ("task", 3), ("position", 2),
                     ("area_waiting", 1), ("substep", 1), ("uav_tasks", 1), ("time", 1),
                     ("agent", n_agents)])
 
@@ -94,41 +143,9 @@ def paper_state_layout(n_nodes: int, n_dest: int, n_agents: int) -> dict[str, sl
     UAV: its task now (present, size / SIZE_REF, time to deadline / (tau x max relative
     deadline)), position (x, y) / region, its area's waiting tasks / k_pull, its tasks this
     slot / k_pull; the sub-step j / k_pull and t / T."""
-    return _layout([("node_queue", n_nodes), ("node_uploads", n_nodes), ("node_cpu", n_nodes),
+    return named_slices([("node_queue", n_nodes), ("node_uploads", n_nodes), ("node_cpu", n_nodes),
                     ("links", n_agents * n_dest * 3), ("uavs", n_agents * 7), ("substep", 1),
                     ("time", 1)])
-
-
-def log_columns(n_dest: int, n_agents: int, k_pull: int, unit: float = LOG_UNITS["log"]
-                ) -> tuple[np.ndarray, np.ndarray]:
-    """(columns, units) of `paper_layout` read on a log scale (training.input_scale 'log'): every
-    destination's rate, distance, queue, uploads and CPU speed, the task's size and time to
-    deadline. Unit: `unit` (LOG_UNITS), the uploads' 1 / k_pull."""
-    L, F = paper_layout(n_dest, n_agents), len(PAPER_DEST_FEATURES)
-    cols, units = [], []
-    for d in range(n_dest):
-        for f in _LOG_DEST:
-            cols.append(L["dest"].start + d * F + PAPER_DEST_FEATURES.index(f))
-            units.append(1.0 / k_pull if f == "uploads" else unit)
-    for i in _LOG_TASK:
-        cols.append(L["task"].start + i)
-        units.append(unit)
-    return np.array(cols, np.int64), np.array(units, np.float32)
-
-
-def state_log_columns(n_nodes: int, n_dest: int, n_agents: int, k_pull: int,
-                      unit: float = LOG_UNITS["log"]) -> tuple[np.ndarray, np.ndarray]:
-    """(columns, units) of `paper_state_layout` read on a log scale: every node's queue, uploads
-    and CPU speed, every link's rate and distance, every UAV's task size and time to deadline
-    (the same quantities and units as `log_columns`)."""
-    L = paper_state_layout(n_nodes, n_dest, n_agents)
-    cols = [np.arange(L[k].start, L[k].stop) for k in ("node_queue", "node_uploads", "node_cpu")]
-    units = [np.full(n_nodes, u) for u in (unit, 1.0 / k_pull, unit)]
-    links = L["links"].start + np.arange(n_agents * n_dest)[:, None] * 3 + np.array([1, 2])
-    uavs = L["uavs"].start + np.arange(n_agents)[:, None] * 7 + np.array(_LOG_TASK)
-    cols += [links.ravel(), uavs.ravel()]
-    units += [np.full(links.size, unit), np.full(uavs.size, unit)]
-    return np.concatenate(cols).astype(np.int64), np.concatenate(units).astype(np.float32)
 
 
 def layout_of(observation: str, n_dest: int, n_agents: int) -> dict[str, slice]:
@@ -199,29 +216,25 @@ class SlotDecisions:
 
     def _candidates(self, j: int):
         """For task slot j of every (env, UAV), per destination: the task's bits and deadline,
-        the queue W, compute time s, full-band upload time u, uploads n_new counting it,
-        completion t_cp = t0 + W + s + n_new u as the env computes it, and admissibility
-        (without the upload cap if cap_blind)."""
+        the queue W, compute time s, full-band upload time u, and what admission would make
+        of it there (`candidates`; admissible without the upload cap if
+        cap_blind, and only where the destination is usable)."""
         v = self.view
         bits = v.bits[:, :, j, None]                                       # (E, U, 1)
         dl = v.deadline_s[:, :, j, None]
         work, n_up, cap = (x[self._e3, self.node] for x in (self.work, self.n_up, self.cap))
         serve = bits * self.cycles_per_bit / self.hz
         up = np.where(self.remote, bits / self.rate, 0.0)
-        n_new = n_up + self.remote
-        tcp = ((work + serve) + self.t0) + n_new * up
-        if self.cap_blind:
-            ok = (tcp <= dl) & v.avail
-        else:
-            ok = (tcp <= dl) & (n_new <= cap) & v.avail
-        return bits, dl, work, serve, up, n_new, tcp, ok
+        c = candidates(work, n_up, np.inf if self.cap_blind else cap, serve, up, dl, self.t0)
+        return bits, dl, work, serve, up, c._replace(ok=c.ok & v.avail)
 
     def observe(self, j: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Sub-step j: (obs (E, U, obs_dim) float32, allowed (E, U, D) bool, active (E, U))."""
         v, L, tau = self.view, self.layout, self.tau
         E, U, D = self.E, self.U, self.D
         active = v.active[:, :, j]
-        bits, dl, work, serve, up, n_new, tcp, ok = self._candidates(j)
+        bits, dl, work, serve, up, c = self._candidates(j)
+        n_new, tcp, ok = c.n_new, c.t_cp, c.ok
         f = np.empty((E, U, D, len(DEST_FEATURES)), np.float32)
         f[..., 0] = v.avail
         f[..., 1] = np.minimum(n_new * up / tau, CLIP)
@@ -305,8 +318,9 @@ class SlotDecisions:
         return out
 
     def admit(self, j: int, choices: np.ndarray) -> np.ndarray:
-        """Apply sub-step j's choices (E, U) in UAV order with the env's admission rule; returns
-        which were admitted (E, U). Inactive task slots change nothing.
+        """Apply sub-step j's choices (E, U) in UAV order with the env's admission rule
+        (`candidates`, `commit`); returns which were admitted (E, U). Inactive task slots change
+        nothing.
 
         Only tasks sent to the same node of the same env depend on each other. So the tasks are
         taken in rounds: round r holds, at every (env, node), the r-th active task sent there
@@ -326,18 +340,11 @@ class SlotDecisions:
         admitted = np.zeros((self.E, self.U), bool)
         for r in range(int(rank[active].max(initial=-1)) + 1):
             e, u = np.nonzero(active & (rank == r))
-            n, up_i, dl_i = node[e, u], up[e, u], dl[e, u]
-            w_after = self.work[e, n] + serve[e, u]
-            base = w_after + self.t0
-            n_new = self.n_up[e, n] + (up_i > 0)
-            adm = (base + n_new * up_i <= dl_i) & (n_new <= self.cap[e, n])
-            with np.errstate(divide="ignore", invalid="ignore"):
-                own_cap = np.where(up_i > 0, (dl_i - base) / up_i, np.inf)
-            e, n = e[adm], n[adm]
-            self.cap[e, n] = np.minimum(self.cap[e, n], own_cap[adm])
-            self.work[e, n] = w_after[adm]
-            self.n_up[e, n] = n_new[adm]
-            admitted[e, u[adm]] = True
+            n = node[e, u]
+            c = candidates(self.work[e, n], self.n_up[e, n], self.cap[e, n], serve[e, u],
+                           up[e, u], dl[e, u], self.t0)
+            commit(self.work, self.n_up, self.cap, (e, n), c, c.ok)
+            admitted[e[c.ok], u[c.ok]] = True
         return admitted
 
 

@@ -14,6 +14,13 @@ def hover_power_w(mass_kg: float, gravity: float, propeller_radius_m: float, n_p
                      / (2.0 * math.pi * propeller_radius_m * n_propellers * air_density))
 
 
+def airframe_hover_power_w(flight) -> float:
+    """Eq. 4 on a scenario's airframe (config.Flight): 35.0 W with Table II's values."""
+    f = flight
+    return hover_power_w(f.mass_kg, f.gravity, f.propeller_radius_m, f.n_propellers,
+                         f.air_density)
+
+
 def move_power_w(speed, v_max: float, p_max_w: float, p_stop_w: float):
     """Eq. 5: p_mov(v) = v / v_max (p_max - p_stop)."""
     return np.asarray(speed, dtype=float) / v_max * (p_max_w - p_stop_w)

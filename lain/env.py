@@ -21,9 +21,12 @@ import numpy as np
 import pandas as pd
 from numba import njit
 
-from lain.assigners import Assigner, nearest_area, resolve_assigner
+from lain.assigners import Assigner, EpochView, nearest_area, resolve_assigner
 from lain.channel import ground_gain, spectral_efficiency, station_gain
 from lain.config import Scenario
+from lain.decision_kernels import EXACT, admit_task
+from lain.decisions import RATE_REF, SIZE_REF, named_slices
+from lain.outcomes import OUTCOMES   # where tasks end: the metrics' share_* columns
 from lain.world import TaskDraw, World, draw_tasks
 
 __all__ = ["BatchedEnv", "Step", "SlotView", "STATUS", "OUTCOMES", "Assigner", "nearest_area", "run", "obs_layout"]
@@ -32,12 +35,6 @@ __all__ = ["BatchedEnv", "Step", "SlotView", "STATUS", "OUTCOMES", "Assigner", "
 # also `unserved` (ledger column) when no UAV was inside its area while it could be pulled.
 WAITING, SUCCEEDED, LATE, REJECTED, EXPIRED, PENDING = range(6)
 STATUS = ("waiting", "succeeded", "late", "rejected", "expired", "pending")
-# Where tasks end, as shares of an episode's tasks (metrics columns, summing to 1).
-OUTCOMES = ("succeeded", "late", "rejected", "expired_unserved", "expired_waiting", "pending")
-# The observation's fixed scales (obs_layout): a link rate of 200 Mbit/s (10 MHz at
-# log2(1 + SNR) = 20, the range of the default scenario) and a task of 1 Mbit read as 1.
-RATE_REF = 2.0e8
-SIZE_REF = 1.0e6
 
 
 @dataclass
@@ -69,14 +66,6 @@ class SlotView:
     area_waiting: np.ndarray  # (E, U) valid tasks left in the UAV's area queue after the pull
 
 
-def _layout(widths) -> dict[str, slice]:
-    out, c = {}, 0
-    for name, n in widths:
-        out[name] = slice(c, c + n)
-        c += n
-    return out
-
-
 def obs_layout(n_areas: int, n_dest: int, k_pull: int) -> dict[str, slice]:
     """The named parts of an agent's observation, in order (the one place it is written):
     position (x, y) / region; inside its assigned area; t / T; its area's valid waiting tasks /
@@ -87,7 +76,7 @@ def obs_layout(n_areas: int, n_dest: int, k_pull: int) -> dict[str, slice]:
     settings of other bandwidths and task sizes and tell them apart. The critic's state is
     every agent's observation, then every node's W / tau, every area's waiting tasks / k_pull
     and t / T (`BatchedEnv.state_layout`)."""
-    return _layout([("position", 2), ("inside", 1), ("time", 1), ("area_waiting", 1),
+    return named_slices([("position", 2), ("inside", 1), ("time", 1), ("area_waiting", 1),
                     ("area", n_areas), ("dest_usable", n_dest), ("dest_rate", n_dest),
                     ("dest_work", n_dest), ("task_present", k_pull), ("task_size", k_pull),
                     ("task_slack", k_pull)])
@@ -137,9 +126,9 @@ class BatchedEnv:
         self.n_areas, self.n_nodes = sc.n_areas, sc.n_nodes
         self.obs_layout = obs_layout(self.n_areas, self.n_dest, self.k_pull)
         self.obs_dim = self.obs_layout["task_slack"].stop
-        self.state_layout = _layout([("observations", self.n_agents * self.obs_dim),
-                                     ("node_work", self.n_nodes), ("area_waiting", self.n_areas),
-                                     ("time", 1)])
+        self.state_layout = named_slices([("observations", self.n_agents * self.obs_dim),
+                                          ("node_work", self.n_nodes),
+                                          ("area_waiting", self.n_areas), ("time", 1)])
         self.state_dim = self.state_layout["time"].stop
         self.episode = -1
         self._metrics: list[pd.DataFrame] = []
@@ -185,7 +174,7 @@ class BatchedEnv:
         self._earlier = np.tril(np.ones((U, U), bool), k=-1)      # u' < u
         self._eye_m = np.eye(M, dtype=np.float32)
         self.target = np.zeros((E, U), np.int64)
-        self.target = self.assigner(self)
+        self.target = self.assigner(self.epoch_view())
         self._pull()
 
     def _finish_episode(self) -> None:
@@ -255,7 +244,7 @@ class BatchedEnv:
             self._start_episode()
         else:
             if self.t % self.scenario.epoch_slots == 0:
-                self.target = self.assigner(self)
+                self.target = self.assigner(self.epoch_view())
             self._pull()
         return self._observe(reward, np.full(self.n_envs, done))
 
@@ -372,6 +361,11 @@ class BatchedEnv:
         c = self.world.area_xy[self.target]
         r = self.world.area_r[self.target]
         return ((self.pos - c) ** 2).sum(axis=-1) <= r ** 2
+
+    def epoch_view(self) -> EpochView:
+        """What an assigner reads at an epoch boundary (lain.assigners.EpochView)."""
+        return EpochView(self.scenario, self.world, self.t, self.pos, self.work, self.target,
+                         self.queued_tasks)
 
     def slot_view(self) -> "SlotView":
         """What a rule-based offloader may read at this slot (dense (E, U, K) task arrays)."""
@@ -562,7 +556,7 @@ class BatchedEnv:
         })
 
 
-@njit(cache=True, error_model="numpy")
+@njit(**EXACT)
 def _admit(act_idx, E, U, K, key, full_up, serve, deadline, t0, work):
     """FIFO admission per node with bandwidth shares that agree with it (model.md §3, Eq. 19-20).
 
@@ -583,6 +577,7 @@ def _admit(act_idx, E, U, K, key, full_up, serve, deadline, t0, work):
     at the share it would get, without one of them (or itself) missing its deadline (the shares
     only shrink as n grows). A rejected task's recorded t_cp is the one it would have had.
 
+    The rule itself is lain.decision_kernels.admit_task; this is the order it is applied in.
     Queues are independent, so one pass over the tasks in (env, task slot, UAV) order keeps each
     queue's order. `work` (E * N) is updated in place with the admitted compute. Returns
     (t_cp, admitted, admitted uploads per queue)."""
@@ -601,17 +596,8 @@ def _admit(act_idx, E, U, K, key, full_up, serve, deadline, t0, work):
                 i = pos[(e * U + u) * K + j]
                 if i < 0:
                     continue
-                q, up, dl = key[i], full_up[i], deadline[i]
-                w_after = work[q] + serve[i]
-                base[i] = w_after + t0
-                n_new = n_adm[q] + (1.0 if up > 0 else 0.0)
-                t_cp[i] = base[i] + n_new * up
-                if t_cp[i] <= dl and n_new <= cap[q]:
-                    if up > 0:
-                        cap[q] = min(cap[q], (dl - base[i]) / up)
-                    work[q] = w_after
-                    n_adm[q] = n_new
-                    ok[i] = True
+                t_cp[i], base[i], _, ok[i] = admit_task(key[i], serve[i], full_up[i],
+                                                        deadline[i], t0, work, n_adm, cap, True)
     for i in range(n):                  # the final share count of the admitted tasks' queue
         if ok[i]:
             t_cp[i] = base[i] + n_adm[key[i]] * full_up[i]

@@ -1,5 +1,5 @@
 """The machine a measurement ran on, described one way everywhere: the benchmarks' `machine`
-string (lain.bench, lain.marl.bench, lain.marl.learn_bench) and the run record's `cpu` and
+string (lain.bench, lain.tools.train_bench, lain.tools.learn_bench) and the run record's `cpu` and
 `cores` (lain.runstatus, figures/run.json).
 
 The CPU model comes first because it is what tells the project's machines apart

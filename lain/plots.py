@@ -4,6 +4,7 @@ No backend is chosen here: Jupyter and papermill kernels use the inline backend 
 open at the end of a cell are shown once, then closed), and a plain script keeps matplotlib's
 own choice (Agg where there is no display). `save` writes the files (atomically) and leaves the
 figure open. `setup` (every figure's theme) lives in lain.theme, which needs no method registry.
+The intervals drawn are lain.stats'; each method's look is its entry in lain.method_info.
 """
 from __future__ import annotations
 
@@ -16,6 +17,9 @@ from matplotlib.ticker import FuncFormatter
 
 from lain.atomic import save_figure
 from lain.experiments import CURVE_Y
+from lain.method_info import METHODS
+from lain.outcomes import OUTCOMES
+from lain.stats import mean_ci, unit_values  # plots.mean_ci: a notebook's own intervals
 from lain.theme import setup  # noqa: F401  (plots.setup(): every figure's theme)
 
 METRICS = {
@@ -30,46 +34,11 @@ X_UNITS = {"(Hz)": ("(MHz)", 1e-6)}
 
 
 def style(method: str) -> tuple:
-    """(colour, marker, label, line style) of a method: its registration in lain.methods, the
-    one place a method's look is written; an unregistered name is drawn grey."""
-    from lain.methods import METHODS
+    """(colour, marker, label, line style) of a method: its entry in lain.method_info (where
+    lain.methods.register writes too), the one place a method's look is written; an
+    unregistered name is drawn grey."""
     m = METHODS.get(method)
     return m.style if m is not None else ("gray", ".", method, "-")
-
-
-def mean_ci(values: np.ndarray) -> tuple[float, float]:
-    """Mean and half-width of the 95% t-interval (0 for a single value)."""
-    from scipy import stats
-    v = np.asarray(values, float)
-    v = v[np.isfinite(v)]
-    if v.size == 0:
-        return float("nan"), float("nan")
-    if v.size == 1:
-        return float(v[0]), 0.0
-    return float(v.mean()), float(stats.t.ppf(0.975, v.size - 1) * v.std(ddof=1) / np.sqrt(v.size))
-
-
-def unit_values(d: pd.DataFrame, metric: str) -> np.ndarray:
-    """The independent replicates of one method at one setting: for a learned method (rows
-    with a `train_seed`) the mean over the evaluation episodes of each training seed, since the
-    seeds are what is independent (its episodes are shared with every other method and seed);
-    for the others, the episodes."""
-    if "train_seed" in d and d.train_seed.notna().any():
-        return d.groupby("train_seed")[metric].mean().to_numpy()
-    return d[metric].to_numpy()
-
-
-def paired_difference(d: pd.DataFrame, other: pd.DataFrame, metric: str) -> tuple[float, float]:
-    """Mean and 95% half-width of `d` minus `other` on the same evaluation episodes (matched
-    on env and episode): per training seed of `d` the mean paired difference, then the
-    t-interval over those seeds (over the paired episodes if `d` has no training seed)."""
-    key = [c for c in ("env", "episode") if c in d and c in other]
-    o = other.groupby(key)[metric].mean().rename("_other")
-    m = d.join(o, on=key)
-    m = m.assign(_diff=m[metric] - m["_other"]).dropna(subset=["_diff"])
-    if m.empty:
-        return float("nan"), float("nan")
-    return mean_ci(unit_values(m, "_diff"))
 
 
 def x_units(xlabel: str) -> tuple[str, float]:
@@ -146,9 +115,8 @@ OUTCOME_COLORS = {"succeeded": "tab:green", "late": "tab:orange", "rejected": "g
 
 
 def outcome_shares(df: pd.DataFrame, methods: list[str]) -> pd.DataFrame:
-    """Mean share of tasks in each outcome (the metrics' `share_*` columns, lain.env.OUTCOMES)
+    """Mean share of tasks in each outcome (the metrics' `share_*` columns, lain.outcomes)
     per method, in `methods` order (methods without rows, or without the columns, left out)."""
-    from lain.env import OUTCOMES
     cols = [f"share_{k}" for k in OUTCOMES]
     d = df[df.method.isin(methods)].dropna(subset=cols)
     out = d.groupby("method")[cols].mean().rename(columns=lambda c: c[len("share_"):])

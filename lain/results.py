@@ -1,27 +1,29 @@
-"""The runs' results: each evaluate stage's evaluation, and the runs and results read back.
+"""The runs read back: the training runs' validation curves (models/) and the evaluate stages'
+results (results/ CSVs), for the figures, the claims and the report.
 
-Evaluating (evaluate_point, evaluate_fig4, evaluate_derived: trained checkpoints played on
-the test episodes beside the baselines; D-HAPPO's qualitative claims' runs are lain.claim_runs)
-and reading back (validation curves, results/ CSVs) live here, apart from the grid in
-lain.experiments: training reads the grid, and so runs none of the evaluation (a change to
-lain.methods or lain.evaluate does not touch the train stages). The evaluation is imported
-inside the functions: reading curves or CSVs (the report) pays for neither torch nor the
-compiled kernels.
+Reading only: nothing here evaluates or trains, and nothing reaches the simulator or the
+learners, so the figure and report stages run none of them. The evaluate stages' runs are
+lain.evaluate_runs (and D-HAPPO's qualitative claims' runs lain.claim_runs), apart from the grid
+in lain.experiments, which training reads.
 """
 from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 
 from lain.config import Params
-from lain.experiments import (CURVE_Y, FIG4_DEFAULT, MODELS, fig4_runs, policies, policy_of,
-                              setting_name, setting_value, variant_params)
+from lain.experiments import (CURVE_Y, FIG4_DEFAULT, MODELS, fig4_runs, policies, setting_name,
+                              variant_params)
+from lain.method_info import names
+from lain.outcomes import OUTCOMES
 
 # --- the runs' validation curves (models/), read back -----------------------------------------
 PANEL_KEY = {"activation": "activation", "actor_lr": "actor_lr", "hidden": "hidden",
              "latent_dim": "latent_dim"}
+# The learners trained at every policy, in lain.marl.train.METHODS' order (tests/test_methods.py
+# holds the two equal): written here, as importing lain.marl.train would load the learners.
+TRAINED = ("happo", "dhappo")
 
 
 def _curves(folder: Path, seeds) -> list:
@@ -44,7 +46,6 @@ def curve_groups(params: Params, models_dir: str | Path = MODELS):
     sets, e.g. "relu"}}, the default run first in every panel."""
     models = Path(models_dir)
     seeds = params.experiments.seeds
-    from lain.methods import names
     curves = {m: _curves(models / m / "default", seeds) for m in sorted(names("learned"))}
     panels: dict[str, dict[str, str]] = {p: {} for p in PANEL_KEY}
     for run in fig4_runs(params):
@@ -60,9 +61,9 @@ def policy_curves(params: Params, models_dir: str | Path = MODELS
     """Every trained policy's validation curves over seeds: {(method, policy): [...]} for HAPPO
     and D-HAPPO and each policy of the profile (`default` first, then e.g. the Fig. 5
     policies), from models/<method>/<policy>: what the budget check reads."""
-    from lain.marl.train import METHODS
     models, seeds = Path(models_dir), params.experiments.seeds
-    return {(m, pol): _curves(models / m / pol, seeds) for m in METHODS for pol in policies(params)}
+    return {(m, pol): _curves(models / m / pol, seeds) for m in TRAINED
+            for pol in policies(params)}
 
 
 def _panel_value(run_params: Params, panel: str) -> str:
@@ -78,110 +79,9 @@ def fig4_groups(params: Params, models_dir: str | Path = MODELS) -> dict:
             for panel, members in panels.items()}
 
 
-# --- the evaluate stages: the runs on the test episodes; results/ read back -------------------
-def evaluate_point(params: Params, sweep: str, setting: str, models_dir: str | Path = MODELS,
-                   require_checkpoints: bool = True, with_references: bool = True):
-    """One point of a sweep: every method Figs. 5-7 draw and those evaluated beside them
-    (lain.methods.point_methods), tidy.
-
-    Learned methods are evaluated once per training seed's checkpoint, on the same evaluation
-    episodes as the baselines; their rows carry `train_seed`. The upper bound ("bound") is
-    computed on the coordinated greedy's episodes. with_references=False: baselines and
-    learned methods only.
-    """
-    from lain.bounds import evaluate_with_bound
-    from lain.evaluate import evaluate
-    from lain.methods import figure_methods, get, point_methods
-
-    ev = params.evaluation
-    value = setting_value(params, sweep, setting)
-    p = params.sweep_setting(sweep, value)
-    tag = dict(sweep=sweep, x=value, setting=setting)
-    frames = []
-    policy = policy_of(params, setting)
-    for name in point_methods():
-        kind = get(name).kind
-        if kind == "learned":
-            for seed in params.experiments.seeds:
-                ckpt = Path(models_dir) / name / policy / str(seed) / "checkpoint.pt"
-                if not ckpt.exists():
-                    if require_checkpoints:
-                        raise FileNotFoundError(f"evaluate: no checkpoint {ckpt}")
-                    continue
-                frames.append(evaluate(name, p, ev.episodes, ev.seed, checkpoint=ckpt)
-                              .assign(train_seed=seed, **tag))
-        elif kind == "baseline" or with_references:
-            if name == "bound":
-                continue                                   # comes with coord-greedy below
-            if name == "coord-greedy" and "bound" in figure_methods():
-                df = evaluate_with_bound(name, p, ev.episodes, ev.seed)
-                bound = df[["env", "episode"]].assign(
-                    method="bound", completion_ratio=df["bound_completion_ratio"],
-                    energy_efficiency_bit_per_j=np.nan, avg_latency_s=np.nan)
-                frames += [df.assign(**tag), bound.assign(**tag)]
-            else:
-                frames.append(evaluate(name, p, ev.episodes, ev.seed).assign(**tag))
-    return pd.concat(frames, ignore_index=True)
-
-
-FIG4_RESULTS = "fig4.csv"
-
-
-def evaluate_fig4(params: Params, models_dir: str | Path = MODELS,
-                  require_checkpoints: bool = True):
-    """Fig. 4's runs on the default setting's test episodes (evaluation.seed, .episodes), from
-    each run's final checkpoint: its default D-HAPPO (method "default") and every variant of
-    the profile (method = the variant's name), one block of rows per training seed
-    (`train_seed`).
-    What Fig. 4's claims are judged on: the validation episodes chose the training settings."""
-    from lain.evaluate import evaluate
-
-    ev = params.evaluation
-    models = Path(models_dir)
-    runs = {v: models / "fig4" / v for v in fig4_runs(params)}
-    frames = []
-    for name, folder in runs.items():
-        for seed in params.experiments.seeds:
-            ckpt = folder / str(seed) / "checkpoint.pt"
-            if not ckpt.exists():
-                if require_checkpoints:
-                    raise FileNotFoundError(f"evaluate_fig4: no checkpoint {ckpt}")
-                continue
-            frames.append(evaluate("dhappo", params, ev.episodes, ev.seed, checkpoint=ckpt)
-                          .assign(method=name, train_seed=seed, setting="default"))
-    if not frames:
-        return pd.DataFrame(columns=["method", "train_seed", "env", "episode", "episode_reward",
-                                     "completion_ratio"])
-    return pd.concat(frames, ignore_index=True)
-
-
-DERIVED = ("happo-derived", "dhappo-derived")   # lain.methods: the learners on derived features
-DERIVED_RESULTS = "derived.csv"
-
-
-def evaluate_derived(params: Params, models_dir: str | Path = MODELS,
-                     require_checkpoints: bool = True):
-    """The learners trained on the derived features (models/<method>-derived/default/<seed>,
-    trained as the default policy is) on the default setting's test episodes, the episodes
-    every method of Figs. 5-7 plays there: what the learners table compares them on."""
-    from lain.evaluate import evaluate
-    ev = params.evaluation
-    frames = []
-    for name in DERIVED:
-        for seed in params.experiments.seeds:
-            ckpt = Path(models_dir) / name / "default" / str(seed) / "checkpoint.pt"
-            if not ckpt.exists():
-                if require_checkpoints:
-                    raise FileNotFoundError(f"evaluate_derived: no checkpoint {ckpt}")
-                continue
-            frames.append(evaluate(name, params, ev.episodes, ev.seed, checkpoint=ckpt)
-                          .assign(train_seed=seed, setting="default"))
-    if not frames:
-        return pd.DataFrame(columns=["method", "train_seed", "env", "episode",
-                                     "completion_ratio"])
-    return pd.concat(frames, ignore_index=True)
-
-
+# --- the evaluate stages' results (results/), read back -------------------------------------
+FIG4_RESULTS = "fig4.csv"          # lain.evaluate_runs.evaluate_fig4
+DERIVED_RESULTS = "derived.csv"    # lain.evaluate_runs.evaluate_derived
 # What D-HAPPO's qualitative claims read (lain.claim_runs writes them: the evaluate_shifted
 # and diversity stages).
 SHIFTED_RESULTS = "shifted.csv"
@@ -215,16 +115,31 @@ def fig4_results(results_dir: str | Path = "results"):
     return pd.read_csv(f) if f.exists() else None
 
 
+# What a sweep's results hold that the figures and the report read: a sweep without results
+# reads as these columns without rows.
+RESULT_COLUMNS = ("method", "sweep", "x", "setting", "env", "episode", "train_seed",
+                  "completion_ratio", "avg_latency_s", "energy_efficiency_bit_per_j",
+                  "episode_reward", *(f"share_{k}" for k in OUTCOMES))
+TEXT_COLUMNS = ("method", "sweep", "setting")
+
+
+def no_results() -> pd.DataFrame:
+    """A sweep's results without a row: what the figures draw empty and the claims read as
+    missing."""
+    return pd.DataFrame({c: pd.Series(dtype=object if c in TEXT_COLUMNS else float)
+                         for c in RESULT_COLUMNS})
+
+
 def sweep_results(params: Params, sweep: str, results_dir: str | Path = "results"):
     """The evaluate stages' results of one sweep (results/<sweep>/<setting>.csv, for this
-    profile's values only); where none exist (a notebook run outside the pipeline), the
-    heuristics' results computed now, so that the figure still draws."""
-    from lain.evaluate import evaluate_sweep
+    profile's values only). Where none exist (a notebook run outside the pipeline), no rows
+    (`no_results`): reading evaluates nothing; lain.evaluate_runs.heuristic_results plays the
+    heuristics in their place."""
     files = [Path(results_dir) / sweep / f"{setting_name(params, sweep, v)}.csv"
              for v in params.sweeps[sweep].values]
     found = [f for f in files if f.exists()]
     if found:
         return pd.concat([pd.read_csv(f) for f in found], ignore_index=True)
-    print(f"no results in {Path(results_dir) / sweep}: drawing the heuristics only "
-          "(run `dvc repro` for all methods)")
-    return evaluate_sweep(params, sweep, ["gm-sp", "mu-so", "lb-rbo"], progress=False)
+    print(f"no results in {Path(results_dir) / sweep}: nothing to draw (run `dvc repro`, or "
+          "lain.evaluate_runs.heuristic_results for the heuristics now)")
+    return no_results()

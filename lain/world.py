@@ -40,9 +40,9 @@ class World:
         u = np.arange(U)[:, None]
         other = np.where(a - 1 < u, a - 1, a)           # skip u itself among the other UAVs
         dest_node = np.where(a == 0, u, np.where(a < U, other, a))
-        from lain.energy import energy_optimal_speed   # one definition of the cruise speed
+        from lain.energy import airframe_hover_power_w, energy_optimal_speed
         f = sc.flight
-        p_hov = sc.hover_power_w
+        p_hov = airframe_hover_power_w(f)
         return cls(sc, area_xy, area_r, np.array(stations, dtype=float), node_hz, node_kappa,
                    dest_node.astype(np.int64), dbm_to_w(sc.channel.noise_dbm), p_hov,
                    float(energy_optimal_speed(p_hov, f.p_max_w, f.p_stop_w, f.v_max)))

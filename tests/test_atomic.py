@@ -27,9 +27,10 @@ from lain import atomic, plots
 from lain.atomic import DiskFullError
 from lain.marl import CheckpointError, train
 from lain.marl.checkpoint import read_checkpoint, save_checkpoint
+from lain.marl.train import default_env_factory
 from lain.resolve import write_resolved
 from conftest import fill
-from test_marl import base_params, fake_factory, tiny, weights  # noqa: F401 (fixture)
+from test_marl import base_params, tiny, weights  # noqa: F401 (fixture)
 
 pytestmark = pytest.mark.no_kernels        # runs none of lain's numba kernels (training: FakeEnv)
 
@@ -269,12 +270,12 @@ def _same_weights(a, b):
 
 def test_training_stopped_by_a_full_disk_resumes_to_the_same_run(base_params, disk, tmp_path):
     params = tiny(base_params, **{"training.checkpoint_every_updates": 1})    # 4 updates
-    full = train("happo", params, 0, tmp_path / "full", progress=False, make_env=fake_factory())
+    full = train("happo", params, 0, tmp_path / "full", progress=False)
 
     def filling(update):
         if update == 2:        # update 3 begins: update 2's checkpoint is on disk
             disk.fill()
-        return fake_factory()(update)
+        return default_env_factory(params, 0)(update)
     out = disk.folder
     # update 3's curve.csv (< 1 kB) still fits, its checkpoint (about 60 kB) does not
     with pytest.raises(DiskFullError, match=rf"could not write {re.escape(str(out))}/checkpoint"):
@@ -282,7 +283,7 @@ def test_training_stopped_by_a_full_disk_resumes_to_the_same_run(base_params, di
     assert sorted(os.listdir(out)) == ["checkpoint.pt", "curve.csv"]
     assert read_checkpoint(out / "checkpoint.pt")["update"] == 2
     disk.free()
-    resumed = train("happo", params, 0, out, progress=False, make_env=fake_factory(),
+    resumed = train("happo", params, 0, out, progress=False,
                     foreign="restart")
     pd.testing.assert_frame_equal(full.curve(), resumed.curve())
     _same_weights(full.checkpoint, resumed.checkpoint)

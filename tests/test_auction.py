@@ -77,7 +77,7 @@ def test_vcg_covers_every_area(params, n_uavs):
 def test_auction_values_shape_and_monotone(params):
     env = BatchedEnv(params.scenario, n_envs=3, seed=0, assigner="nearest")
     env.reset()
-    v = auction_values(env)
+    v = auction_values(env.epoch_view())
     assert v.shape == (3, params.scenario.n_uavs, params.scenario.n_areas, params.scenario.n_uavs)
     assert (np.diff(v, axis=-1) <= 1e-12).all()
 

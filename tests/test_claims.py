@@ -1,16 +1,20 @@
-"""lain.claims: every verdict from intervals (a claim that confirms, one that ties on noisy seeds,
-one with missing input), the learners table, the budget's flattening check, and Table II."""
+"""lain.claims, lain.verdicts and lain.tables: every verdict from intervals (a claim that confirms,
+one that ties on noisy seeds, one with missing input), the learners table, the budget's flattening
+check, and Table II. The intervals themselves: tests/test_stats.py."""
 import numpy as np
 import pandas as pd
 import pytest
 from scipy import stats
 
 from lain import claims as cl
-from lain.claims import (Interval, best_part, budget_check, curve_claims, faster_part,
-                         final_level, flattening, judge, learners_table, paired_units, steps_to,
-                         sweep_claims)
+from lain import tables as tb
+from lain import verdicts as vd
+from lain.claims import best_part, budget_check, curve_claims, flattening, sweep_claims
 from lain.experiments import CURVE_Y
-from lain.plots import mean_ci, paired_band, paired_difference, unit_values
+from lain.plots import paired_band
+from lain.stats import Interval, mean_ci, paired_units
+from lain.tables import learners_table
+from lain.verdicts import faster_part, final_level, judge, steps_to
 
 pytestmark = pytest.mark.no_kernels        # runs none of lain's numba kernels (tests/conftest.py)
 
@@ -71,35 +75,12 @@ def test_judge_needs_an_interval():
 
 
 def test_a_claim_of_several_parts_takes_the_first_failing_verdict():
-    P = cl.Part
-    assert cl.combine([P("a", "confirmed", ""), P("b", "tie", "")])[0] == "tie"
-    assert cl.combine([P("a", "not comparable", ""), P("b", "not confirmed", "")])[0] == \
+    P = vd.Part
+    assert vd.combine([P("a", "confirmed", ""), P("b", "tie", "")])[0] == "tie"
+    assert vd.combine([P("a", "not comparable", ""), P("b", "not confirmed", "")])[0] == \
         "not confirmed"
-    assert cl.combine([P("a", "tie", ""), P("b", "not comparable", "")])[0] == "not comparable"
-    assert cl.combine([P("a", "confirmed", ""), P("b", "not resolved", "")])[0] == "not resolved"
-
-
-def test_paired_units_pair_seed_with_seed_and_episode_with_episode():
-    # a learner against a rule: per seed, the mean over the rule's same episodes
-    ours = pd.DataFrame({"method": "a", "train_seed": [0, 0, 0, 1, 1, 1], "env": [0, 1, 2] * 2,
-                         "episode": 0, "completion_ratio": [.8, .7, .9, .6, .5, .7]})
-    base = pd.DataFrame({"method": "b", "train_seed": np.nan, "env": [2, 1, 0], "episode": 0,
-                         "completion_ratio": [.8, .6, .7]})
-    np.testing.assert_allclose(paired_units(ours, base, "completion_ratio"), [0.1, -0.1])
-    assert paired_difference(ours, base, "completion_ratio")[0] == pytest.approx(0.0, abs=1e-12)
-    np.testing.assert_allclose(paired_units(ours, base, "completion_ratio", relative=True),
-                               [0.8 / 0.7 - 1, 0.6 / 0.7 - 1])
-    # a learner against a learner: seed s against seed s, not against the other's seed mean
-    other = ours.assign(method="c",
-                        completion_ratio=ours.completion_ratio - np.repeat([.1, -.3], 3))
-    np.testing.assert_allclose(paired_units(ours, other, "completion_ratio"), [0.1, -0.3])
-    assert paired_units(ours, other[other.train_seed == 5], "completion_ratio").size == 0
-
-
-def test_intervals_are_over_training_seeds():
-    ours = pd.DataFrame({"train_seed": [0, 0, 1, 1], "completion_ratio": [.8, .6, .5, .7]})
-    np.testing.assert_allclose(unit_values(ours, "completion_ratio"), [0.7, 0.6])
-    assert cl.level(ours, "completion_ratio").n == 2
+    assert vd.combine([P("a", "tie", ""), P("b", "not comparable", "")])[0] == "not comparable"
+    assert vd.combine([P("a", "confirmed", ""), P("b", "not resolved", "")])[0] == "not resolved"
 
 
 # --- Fig. 5 at 10 UAVs ----------------------------------------------------------------------------
@@ -320,7 +301,7 @@ LR = {"actor_lr": {"dhappo": "0.0005", "lr_1e-4": "0.0001", "lr_1e-3": "0.001"}}
 
 
 def fig4(values):
-    return point(0, values, cl.FIG4_METRIC)
+    return point(0, values, vd.FIG4_METRIC)
 
 
 def fig4_claim(values, panels=LR, name="Fig. 4b", curves_=None):
@@ -385,7 +366,7 @@ def test_best_part_is_the_same_rule_as_judge():
     f = fig4({"dhappo": [110, 111, 109], "lr_1e-4": [100, 101, 99]})
     part = best_part(f, ["dhappo", "lr_1e-4"], ("dhappo",), "best")
     iv = Interval.of(paired_units(f[f.method == "dhappo"], f[f.method == "lr_1e-4"],
-                                  cl.FIG4_METRIC))
+                                  vd.FIG4_METRIC))
     assert iv.mean == pytest.approx(10) and iv.half == pytest.approx(0)
     assert part.verdict == judge(iv)[0] == "confirmed"
 
@@ -500,7 +481,7 @@ def test_budget_check_has_a_row_per_trained_policy():
 # --- Table II -----------------------------------------------------------------------------------
 def test_table2_by_hand(params):
     from lain.config import with_overrides
-    from lain.report import table2
+    from lain.table2 import table2
     p = with_overrides(params, {"scenario.channel.bandwidth_hz": 2.0e7,
                                 "scenario.task.size_mean_mbit": 0.6,
                                 "scenario.task.size_rel_halfwidth": 0.5,
@@ -518,7 +499,8 @@ def test_table2_by_hand(params):
         row = t.loc[name]
         assert (row["paper (Table II)"], row["this run"], row["same"]) == (paper, ours, same), name
     assert t.loc["P_fly", "paper (Table II)"] == "35"
-    assert t.loc["P_fly", "this run"] == f"{p.scenario.hover_power_w:.4g}"
+    from lain.energy import airframe_hover_power_w
+    assert t.loc["P_fly", "this run"] == f"{airframe_hover_power_w(p.scenario.flight):.4g}"
     assert list(t.unit[["f_c", "B", "d", "c"]]) == ["GHz", "MHz", "Mbit", "cycles/bit"]
     assert len(t) == 14
 
@@ -531,7 +513,7 @@ def test_the_observation_table_pairs_each_observation_on_the_default_episodes():
         setting="default", sweep="fig5")
     derived = point(6, {"dhappo-derived": [0.90, 0.905, 0.91],
                         "happo-derived": [0.80, 0.81, 0.82]}).drop(columns="x")
-    t = cl.observation_table({"fig5": df}, derived).set_index("learner")
+    t = tb.observation_table({"fig5": df}, derived).set_index("learner")
     assert list(t.index) == ["dhappo", "happo", "dhappo-derived", "happo-derived"]
     assert t.loc["dhappo", "- obs-rule"] == f"+3.5 ± {100 * T2 * 0.005 / np.sqrt(3):.1f}"
     assert t.loc["dhappo", "- obs-rule: verdict"] == "confirmed"
@@ -541,8 +523,8 @@ def test_the_observation_table_pairs_each_observation_on_the_default_episodes():
     assert t.loc["happo-derived", "paper - derived: verdict"] == "confirmed"
     assert t.loc["happo-derived", "- obs-rule: verdict"] == "not confirmed"
     assert "paper - derived" not in t.loc["dhappo"].dropna().index
-    assert cl.observation_table({"fig5": df}, None).learner.tolist() == ["dhappo", "happo"]
-    assert cl.observation_table({"fig5": df.assign(setting="fig5_4")}, derived).empty
+    assert tb.observation_table({"fig5": df}, None).learner.tolist() == ["dhappo", "happo"]
+    assert tb.observation_table({"fig5": df.assign(setting="fig5_4")}, derived).empty
 
 
 def test_a_cell_without_meaning_prints_a_dash_not_nan():
@@ -552,7 +534,7 @@ def test_a_cell_without_meaning_prints_a_dash_not_nan():
     df = point(6, {"dhappo": [0.92, 0.925, 0.93], "happo": [0.88, 0.89, 0.90],
                    "obs-rule": 0.89}).assign(setting="default", sweep="fig5")
     derived = point(6, {"dhappo-derived": [0.90, 0.905, 0.91]}).drop(columns="x")
-    obs = cl.observation_table({"fig5": df}, derived)
+    obs = tb.observation_table({"fig5": df}, derived)
     assert obs["paper - derived"].isna().sum() == 2                # dhappo, happo
     flat = pd.DataFrame({"policy": ["default", "fig5_8"], "move": [1.25, np.nan]})
     claims = pd.DataFrame({"claim": ["c"], "ours": [None], "verdict": ["tie"]})
@@ -633,7 +615,7 @@ def test_robustness_by_hand_and_its_table():
     c = cl.robustness_claim(DEFAULT_RESULTS, runs)
     assert f"[{100 * lo:+.1f} pts, {100 * hi:+.1f} pts] over 3 seeds lies below +0.0 pts" in \
         c.reason
-    table = cl.robustness_table(DEFAULT_RESULTS, runs).set_index("method")
+    table = tb.robustness_table(DEFAULT_RESULTS, runs).set_index("method")
     assert table.loc["happo", "completion"].startswith("-10.3 ±")   # shifted - default
     assert table.loc["lb-rbo", "completion"] == "-10.0 ± 0.0 pts"   # over its episodes
     assert list(table.columns) == ["shift", "completion", "latency", "energy efficiency"]
@@ -681,7 +663,7 @@ def test_stability_reads_the_spread_difference_over_policies(happo_scales, verdi
 
 
 def test_stability_by_hand():
-    table = cl.stability_table(stability_groups([3.0, 2.5, 3.5])).set_index("policy")
+    table = tb.stability_table(stability_groups([3.0, 2.5, 3.5])).set_index("policy")
     assert table.loc["p0", "dhappo final sd"] == pytest.approx(1.0)          # SD of (-1, 0, 1)
     assert table.loc["p0", "happo curve sd"] == pytest.approx(3.0)
     assert table.loc["p0", "level"] == pytest.approx(100.0)

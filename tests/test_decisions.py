@@ -1,4 +1,4 @@
-"""Per-task decisions in sub-steps (lain.decisions, training.decision: task): the admission
+"""Per-task decisions in sub-steps (lain.decisions): the admission
 order, what a decision sees, masks, and the learners' mechanics on that decision."""
 from __future__ import annotations
 
@@ -160,7 +160,7 @@ def test_decide_slot_plays_a_per_decision_rule(params):
 
 # --- the learners on per-task decisions ------------------------------------------------------
 TINY = {"scenario.n_uavs": 2, "scenario.k_pull": 4, "scenario.slots": 6,
-        "scenario.epoch_slots": 3, "training.decision": "task", "training.n_envs": 2,
+        "scenario.epoch_slots": 3, "training.n_envs": 2,
         "training.total_env_steps": 2 * 6 * 3, "training.hidden": 16, "training.latent_dim": 4,
         "training.diffusion_steps": 2, "training.minibatch_size": 64, "training.ppo_epochs": 2,
         "training.checkpoint_every_updates": 1, "training.eval_every_updates": 1,
@@ -188,6 +188,8 @@ def test_task_decisions_first_ratio_is_one_and_resume_is_exact(params, method, t
     from lain.marl.train import Runner
     p = with_overrides(params, TINY)
     r = Runner(method, p, seed=0)
+    head = r.algo.actors[0].obs_head                  # each row, then the task's size and slack
+    assert head.f_in.in_features == head.n_features + 2
     ro, _ = r.collect()
     assert ro.allowed.shape[-1] == 1 and ro.slot_end.sum() == p.scenario.slots
     assert ro.dones[-1].all() and not ro.dones[:-1].any()
@@ -225,9 +227,9 @@ def test_task_decisions_credit_each_agent_with_its_own_task(params):
 
 
 def test_the_latent_measure_reads_a_trained_dhappo_run(params, tmp_path):
-    """lain.marl.latent on a tiny run: every agent's decisions pooled, the latent's share of
+    """lain.tools.latent on a tiny run: every agent's decisions pooled, the latent's share of
     the randomness between 0 and the whole entropy, the run's last validation beside it."""
-    from lain.marl.latent import measure_checkpoint
+    from lain.tools.latent import measure_checkpoint
     p = with_overrides(params, TINY)
     out = measure_checkpoint(p, tmp_path, draws=4)
     assert out["decisions"] > 0 and out["draws"] == 4
@@ -305,90 +307,6 @@ def test_the_paper_observation_holds_the_raw_quantities_by_hand(params):
     # no derived quantity: the upload time at the share, the slack and admissibility are
     # not features of the paper observation
     assert not {"upload", "slack", "admissible", "energy"} & set(PAPER_DEST_FEATURES)
-
-
-def test_the_log_scale_reads_the_raw_quantities_by_hand(params):
-    """training.input_scale 'log': the columns read as ln(1 + x / unit) are, per destination,
-    rate, distance, queue, uploads (unit 1 / k_pull: ln(1 + n)) and CPU speed, and the task's
-    size and time to deadline; the flags, kinds, position and agent id are left as they are.
-    The critic's state: the same quantities, once each."""
-    from lain.decisions import (LOG_UNITS, PAPER_DEST_FEATURES, log_columns, paper_layout,
-                                paper_state_layout, state_log_columns)
-    from lain.marl.actors import LogScale
-    n_dest, U, K = 4, 2, 4
-    L, F = paper_layout(n_dest, U), len(PAPER_DEST_FEATURES)
-    cols, units = log_columns(n_dest, U, K)
-    named = {(c - L["dest"].start) // F: [] for c in cols if c < L["dest"].stop}
-    for c in cols:
-        if c < L["dest"].stop:
-            named[(c - L["dest"].start) // F].append(PAPER_DEST_FEATURES[(c - L["dest"].start) % F])
-    assert all(v == ["rate", "distance", "queue", "uploads", "cpu"] for v in named.values())
-    assert sorted(named) == list(range(n_dest))
-    assert [c for c in cols if c >= L["dest"].stop] == [L["task"].start + 1, L["task"].start + 2]
-    up = [units[i] for i, c in enumerate(cols)
-          if c < L["dest"].stop and PAPER_DEST_FEATURES[(c - L["dest"].start) % F] == "uploads"]
-    assert up == [pytest.approx(1 / K)] * n_dest
-    assert sum(u == np.float32(LOG_UNITS["log"]) for u in units) == len(cols) - n_dest
-    soft = log_columns(n_dest, U, K, LOG_UNITS["soft_log"])
-    assert (soft[0] == cols).all() and sorted(set(soft[1].tolist())) == [1 / K, 1.0]
-    # the transform on a hand-made observation: 2 uploads of k_pull 4 -> ln(1 + 2) / ln(1 + 4),
-    # a rate of 0.5 -> ln(51) / ln(101), a rate of 1 -> 1, 0 stays 0, a flag stays 1
-    x = torch.zeros(L["agent"].stop)
-    row1 = L["dest"].start + F
-    x[row1 + PAPER_DEST_FEATURES.index("uploads")] = 2 / K
-    x[row1 + PAPER_DEST_FEATURES.index("rate")] = 0.5
-    x[row1 + PAPER_DEST_FEATURES.index("usable")] = 1.0
-    y = LogScale(cols, units)(x)
-    assert y[row1 + PAPER_DEST_FEATURES.index("uploads")] == pytest.approx(np.log(3) / np.log(5),
-                                                                          rel=1e-6)
-    assert y[row1 + PAPER_DEST_FEATURES.index("rate")] == pytest.approx(np.log(51) / np.log(101),
-                                                                       rel=1e-6)
-    assert x[row1 + PAPER_DEST_FEATURES.index("rate")] == 0.5        # the input is not changed
-    x[row1 + PAPER_DEST_FEATURES.index("rate")] = 1.0
-    assert LogScale(cols, units)(x)[row1 + PAPER_DEST_FEATURES.index("rate")] == pytest.approx(1.0)
-    assert y[row1 + PAPER_DEST_FEATURES.index("usable")] == 1.0
-    assert y[row1 + PAPER_DEST_FEATURES.index("queue")] == 0.0
-    S = paper_state_layout(n_dest, n_dest, U)
-    scols, sunits = state_log_columns(n_dest, n_dest, U, K)
-    assert len(set(scols.tolist())) == len(scols) == 3 * n_dest + 2 * U * n_dest + 2 * U
-    links = [(c - S["links"].start) % 3 for c in scols if S["links"].start <= c < S["links"].stop]
-    uavs = [(c - S["uavs"].start) % 7 for c in scols if S["uavs"].start <= c < S["uavs"].stop]
-    assert set(links) == {1, 2} and set(uavs) == {1, 2}         # rate, distance; size, slack
-    node_up = [u for c, u in zip(scols, sunits) if S["node_uploads"].start <= c < S["node_uploads"].stop]
-    assert node_up == [pytest.approx(1 / K)] * n_dest
-
-
-@pytest.mark.parametrize("method", ["happo", "dhappo"])
-def test_log_scale_and_task_inputs_first_ratio_is_one_and_resume_is_exact(params, method,
-                                                                           tmp_path):
-    """The log scale and the DestHead reading the task: the first epoch's ratio is exactly 1,
-    the critic and actors read through the transform, a checkpoint plays as an offloader, and
-    a resumed run equals an uninterrupted one."""
-    from lain.marl import load_policy, train
-    from lain.marl.actors import LogScale
-    from lain.marl.train import Runner
-    p = with_overrides(params, {**TINY, "training.input_scale": "log",
-                                "training.dest_inputs": "row_task"})
-    r = Runner(method, p, seed=0)
-    assert isinstance(r.algo.critic.inputs, LogScale)
-    assert all(isinstance(a.inputs, LogScale) for a in r.algo.actors)
-    head = r.algo.actors[0].obs_head
-    assert head.f_in.in_features == head.n_features + 2
-    ro, _ = r.collect()
-    assert r.algo.update(ro, r.rng, r.gen)["first_ratio_dev"] == 0.0
-    full = train(method, p, 5, tmp_path / "full", progress=False)
-    assert isinstance(load_policy(full.checkpoint).actors[0].inputs, LogScale)
-
-    resumed = interrupted_then_resumed(method, p, 5, tmp_path / "cut")
-    pd.testing.assert_frame_equal(full.curve(), resumed.curve())
-
-
-def test_the_log_scale_needs_the_paper_observation(params):
-    from lain.marl.train import Runner
-    p = with_overrides(params, {**TINY, "training.input_scale": "log",
-                                "training.observation": "derived"})
-    with pytest.raises(ValueError, match="input_scale: 'log' reads the paper"):
-        Runner("happo", p, seed=0)
 
 
 def test_a_run_trains_with_its_learners_own_settings(params):

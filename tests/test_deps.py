@@ -27,19 +27,21 @@ def test_every_stage_that_runs_code_is_walked():
     assert set(walked) == set(stages)          # every stage runs a notebook or a lain module
     assert "lain/resolve.py" in walked["params"]                       # python -m lain.resolve
     assert "lain/marl/train.py" in walked["train"]
-    # lain.methods imports the offloaders inside functions: the figures run them
-    assert {"lain/methods.py", "lain/baselines.py", "lain/config.py"} <= set(walked["fig"])
+    # lain.methods imports the offloaders inside functions: the evaluate stages run them; the
+    # figures read the registry's names and looks alone (lain.method_info)
+    assert {"lain/methods.py", "lain/baselines.py", "lain/config.py"} <= set(walked["evaluate"])
+    assert "lain/method_info.py" in walked["fig"] and "lain/methods.py" not in walked["fig"]
 
 
 def test_tools_no_stage_imports_are_nobodys_dep():
     walked = deps.stage_code()
-    for tool in ("lain/marl/study.py", "lain/marl/bench.py", "lain/marl/learn_bench.py",
+    for tool in ("lain/tools/study.py", "lain/tools/train_bench.py", "lain/tools/learn_bench.py",
                  "lain/bench.py"):
         assert not [s for s, files in walked.items() if tool in files], tool
     assert [s for s, files in walked.items() if "lain/readme.py" in files] == ["report"]
     # the latent's measure and the shifted conditions: the two stages of D-HAPPO's qualitative
     # claims' runs only (and the shifts' check in the params stage), not every evaluate stage
-    assert sorted(s for s, files in walked.items() if "lain/marl/latent.py" in files) == \
+    assert sorted(s for s, files in walked.items() if "lain/tools/latent.py" in files) == \
         ["diversity", "evaluate_shifted"]
     assert sorted(s for s, files in walked.items() if "lain/robustness.py" in files) == \
         ["diversity", "evaluate_shifted", "params"]
@@ -54,12 +56,12 @@ def test_training_runs_none_of_the_evaluation():
               "lain/bounds.py", "lain/results.py", "lain/plots.py"):
         assert not [s for s in ("train", "train_fig4", "train_derived") if f in walked[s]], f
         assert f not in deps.training_code(), f
-        assert f in walked["fig"], f                                  # Figs. 5-7 run them
     # the shifted conditions and the diversity measure: evaluation only, no training
-    for f in ("lain/claim_runs.py", "lain/robustness.py", "lain/marl/latent.py"):
+    for f in ("lain/claim_runs.py", "lain/robustness.py", "lain/tools/latent.py"):
         assert not [s for s in ("train", "train_fig4", "train_derived") if f in walked[s]], f
         assert f not in deps.training_code(), f
-    assert "lain/results.py" in walked["evaluate"] and "lain/methods.py" in walked["evaluate"]
+    assert "lain/evaluate_runs.py" in walked["evaluate"] and "lain/methods.py" in walked["evaluate"]
+    assert "lain/results.py" in walked["fig"] and "lain/evaluate.py" not in walked["fig"]
 
 
 def test_no_stage_depends_on_a_folder_git_tracks_files_in():

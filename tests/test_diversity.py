@@ -1,4 +1,4 @@
-"""The decision-diversity measure (lain.marl.latent): per-decision action entropy, the latent's
+"""The decision-diversity measure (lain.tools.latent): per-decision action entropy, the latent's
 mutual information, pooled over agents, against values computed by hand on tiny cases."""
 import math
 
@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from lain.marl.actors import ActorOut
-from lain.marl.latent import decision_measures, latent_information, pooled
+from lain.tools.latent import decision_measures, latent_information, pooled
 
 pytestmark = pytest.mark.no_kernels        # runs none of lain's numba kernels (tests/conftest.py)
 

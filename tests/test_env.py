@@ -419,3 +419,23 @@ def test_bursty_arrivals_keep_the_mean_and_plain_poisson_is_unchanged(params):
     assert rates.mean() == pytest.approx(lam.mean(), rel=0.05)
     switched = (np.diff(rates, axis=1) != 0).mean()
     assert switched == pytest.approx(0.1, abs=0.01)
+
+
+def test_an_assigner_reads_the_epoch_view_at_every_epoch(params):
+    """The large timescale sees a read-only view (lain.assigners.EpochView), at the episode's
+    start and every epoch_slots slots, never the env itself; its targets are what the UAVs fly
+    to."""
+    from lain.assigners import EpochView
+    sc = with_overrides(params, {**SMALL, "scenario.n_uavs": 2}).scenario
+    seen = []
+
+    def to_last_area(view):
+        assert isinstance(view, EpochView) and not isinstance(view, BatchedEnv)
+        assert view.pos.shape == (view.n_envs, view.n_agents, 2)
+        assert view.queued_tasks()[0].shape[:2] == (view.n_envs, view.n_areas)
+        seen.append(view.t)
+        return np.full((view.n_envs, view.n_agents), view.n_areas - 1, np.int64)
+    env = BatchedEnv(sc, n_envs=2, seed=1, assigner=to_last_area)
+    run_episode(env, lambda step, rng: np.zeros(step.active.shape, int))
+    assert seen[:-1] == list(range(0, sc.slots, sc.epoch_slots))   # the last: the next episode's
+    assert (env.target == len(sc.areas) - 1).all()

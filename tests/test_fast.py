@@ -1,5 +1,5 @@
-"""The rollout's fast path (lain.marl.fast) against the reference path (lain.decisions'
-SlotDecisions with the torch actors): the same observations, states, masks and draws bit for
+"""The compiled acting (lain.marl.speed.compiled_acting) against the reference path
+(lain.decisions' SlotDecisions with the torch actors): the same observations, states, masks and draws bit for
 bit, the same actions, and logits equal up to float32 rounding."""
 from __future__ import annotations
 
@@ -10,14 +10,14 @@ import torch
 from lain.config import load_params, with_overrides
 from lain.decisions import SlotDecisions
 from lain.marl.acting import Acting, decide_tasks
-from lain.marl.actors import ACTIVATIONS, StackedActors
-from lain.marl.fast import (GEMM_ROWS, NONE, _activate, _dense, _tanh, pack_actors,
-                             slot_draws)
+from lain.marl.actors import ACTIVATIONS
+from lain.marl.speed.compiled_acting import (GEMM_ROWS, NONE, _activate, _dense, _tanh,
+                                             pack_actors, slot_draws)
 from lain.marl.train import Runner
 
 SMALL = {"scenario.n_uavs": 4, "scenario.slots": 12, "scenario.epoch_slots": 6,
          "scenario.k_pull": 8, "training.n_envs": 2, "training.hidden": 32,
-         "training.latent_dim": 8, "training.decision": "task"}
+         "training.latent_dim": 8}
 
 
 @pytest.fixture(scope="module")
@@ -26,22 +26,17 @@ def params():
 
 
 def rollout(params, method, observation, fast, seed=3):
-    inputs = {}
-    if observation == "paper-log":
-        observation, inputs = "paper", {"training.input_scale": "log",
-                                        "training.dest_inputs": "row_task"}
-    p = with_overrides(params, {**SMALL, "training.observation": observation, **inputs})
+    p = with_overrides(params, {**SMALL, "training.observation": observation})
     runner = Runner(method, p, seed)
     runner.algo.fast_acting = fast
     return runner.collect()[0]
 
 
-@pytest.mark.parametrize("observation", ["derived", "paper", "paper-log"])
+@pytest.mark.parametrize("observation", ["derived", "paper"])
 @pytest.mark.parametrize("method", ["happo", "dhappo"])
 def test_a_rollout_is_the_reference_rollout(params, method, observation):
     """One update's rollout, fast and reference, from the same seed: every stored array equal
-    (the observation and the critic's state bit for bit, the sampled actions identical).
-    paper-log: the paper observation read on the log scale by a DestHead that reads the task."""
+    (the observation and the critic's state bit for bit, the sampled actions identical)."""
     ref, fast = (rollout(params, method, observation, f) for f in (False, True))
     assert ref.active.any()
     for name in ("obs", "state", "allowed", "active", "actions", "noise", "rewards", "dones",
@@ -51,14 +46,11 @@ def test_a_rollout_is_the_reference_rollout(params, method, observation):
         assert torch.equal(a, b), name
 
 
-@pytest.mark.parametrize("inputs", [{}, {"training.input_scale": "log",
-                                          "training.dest_inputs": "row_task"}])
 @pytest.mark.parametrize("method", ["happo", "dhappo"])
-def test_deterministic_acting_is_the_reference_acting(params, method, inputs):
+def test_deterministic_acting_is_the_reference_acting(params, method):
     """Validation and evaluation play the argmax (z_K = 0): the fast and the reference path
-    decide the same slots, with trained-looking weights (scaled up so that logits differ);
-    also through the log scale and with the DestHead reading the task."""
-    p = with_overrides(params, {**SMALL, "training.observation": "paper", **inputs})
+    decide the same slots, with trained-looking weights (scaled up so that logits differ)."""
+    p = with_overrides(params, {**SMALL, "training.observation": "paper"})
     runner = Runner(method, p, 0)
     with torch.no_grad():
         for a in runner.algo.actors:
@@ -68,17 +60,17 @@ def test_deterministic_acting_is_the_reference_acting(params, method, inputs):
     for _ in range(p.scenario.slots):
         outs = [decide_tasks(Acting(runner.algo.actors, fast), "paper", env, None, True)
                 for fast in (False, True)]
-        np.testing.assert_array_equal(outs[0]["slot"], outs[1]["slot"])
-        np.testing.assert_array_equal(outs[0]["obs"], outs[1]["obs"])
-        env.step(outs[1]["slot"])
+        np.testing.assert_array_equal(outs[0].slot, outs[1].slot)
+        np.testing.assert_array_equal(outs[0].obs, outs[1].obs)
+        env.step(outs[1].slot)
 
 
 @pytest.mark.parametrize("activation", list(ACTIVATIONS))
 @pytest.mark.parametrize("method", ["happo", "dhappo"])
 def test_logits_match_the_torch_actors(params, method, activation):
     """The packed actors' logits (every agent, six rows at once: four through the transposed
-    weights, two by gemv) against StackedActors on random observations: equal up to float32
-    rounding (here 2e-5 of the logits' scale)."""
+    weights, two by gemv) against each torch actor on its own: equal up to float32 rounding
+    (here 2e-5 of the logits' scale)."""
     p = with_overrides(params, {**SMALL, "training.activation": activation,
                                 "training.observation": "derived", "training.n_envs": 6})
     runner = Runner(method, p, 1)
@@ -91,10 +83,12 @@ def test_logits_match_the_torch_actors(params, method, activation):
     noise, uniform = slot_draws(torch.Generator().manual_seed(0), d.n_substeps, d.E, d.U,
                                 runner.algo.noise_dim, False)
     fast = decide_tasks(Acting(runner.algo.actors, True), "derived", env, None, True)
-    obs = torch.from_numpy(fast["obs"][0])
-    z = torch.zeros(d.E, d.U, runner.algo.noise_dim)
-    want = StackedActors(runner.algo.actors).logits(obs, z)[..., 0].numpy()       # (E, U, D)
-    from lain.marl.fast import _logits, _scratch
+    obs = torch.from_numpy(fast.obs[0])
+    z = torch.zeros(d.E, runner.algo.noise_dim)
+    with torch.no_grad():
+        want = np.stack([a(obs[:, u], z).logits[..., 0].numpy()
+                         for u, a in enumerate(runner.algo.actors)], 1)            # (E, U, D)
+    from lain.marl.speed.compiled_acting import _logits, _scratch
     packed = pack_actors(runner.algo.actors)
     D, F = d.D, (obs.shape[-1] - 3 - 3 - d.U) // d.D
     got = np.empty_like(want)
@@ -102,7 +96,7 @@ def test_logits_match_the_torch_actors(params, method, activation):
         head = runner.algo.actors[0].obs_head        # its rows: F features, then the task's
         scratch = _scratch(d.E, obs.shape[-1], p.training.hidden, runner.algo.noise_dim,
                            head.WIDTH, D, F + len(head.task))
-        scratch[0][:] = fast["obs"][0][:, u]
+        scratch[0][:] = fast.obs[0][:, u]
         scratch[7][:] = 0.0
         logits = np.empty((d.E, D), np.float32)
         _logits(d.E, packed, u, D, F, scratch, logits)
@@ -171,13 +165,6 @@ def test_actors_for_another_observation_are_refused(params):
     env.reset()
     with pytest.raises(ValueError, match="derived observation of this scenario"):
         decide_tasks(Acting(runner.algo.actors, True), "derived", env, None, True)
-
-
-def test_packing_needs_a_dest_head(params):
-    p = with_overrides(params, {**SMALL, "training.decision": "slot", "scenario.k_pull": 2})
-    runner = Runner("happo", p, 0)
-    with pytest.raises(ValueError, match="DestHead"):
-        pack_actors(runner.algo.actors)
 
 
 def test_the_compiled_linear_rule_is_its_reference(params):

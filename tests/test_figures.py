@@ -101,3 +101,38 @@ def test_sweep_panels_draws_display_units(bandwidth_sweep):
     assert plots.sweep_label("Bandwidth (Hz)") == "bandwidth (MHz)"
     assert plots.sweep_label("Number of UAVs") == "the number of UAVs"
     assert plots.sweep_label("Mean task size (Mbit)") == "mean task size (Mbit)"
+
+
+# The simulator and the learners: what drawing the figures and writing the report must not run.
+SIMULATOR = {f"lain/{m}.py" for m in ("env", "world", "channel", "energy", "auction", "assigners",
+                                      "baselines", "decisions", "decision_kernels", "obs_rule",
+                                      "bounds", "evaluate", "pz", "methods")}
+
+
+@pytest.mark.parametrize("stage", ["fig", "fig4", "report"])
+def test_drawing_and_reporting_run_no_simulator_nor_learner(stage):
+    """The figure and report stages read results (lain.results, lain.stats, lain.method_info):
+    none of their code, imports inside functions included (lain.deps' walk), is the simulator's
+    or the learners'."""
+    from lain import deps
+    ran = set(deps.stage_code()[stage])
+    assert not ran & SIMULATOR, sorted(ran & SIMULATOR)
+    assert not [f for f in ran if f.startswith("lain/marl/")], sorted(ran)
+
+
+def test_a_sweep_without_results_draws_empty_and_reads_as_missing(params, tmp_path, capsys):
+    """Outside the pipeline (no results/<sweep>), reading evaluates nothing: no rows, which the
+    figure draws empty, the losses panel shows nothing of and the claims read as missing."""
+    import matplotlib.pyplot as plt
+
+    from lain import claims, plots
+    from lain.results import sweep_results
+    df = sweep_results(params, "fig6", tmp_path)
+    assert df.empty and "no results in" in capsys.readouterr().out
+    fig = plots.sweep_panels(df, "x", params.sweeps["fig6"].label, ["lb-rbo", "dhappo"], "empty")
+    shares = plots.outcome_shares(df, ["lb-rbo"])
+    losses = plots.losses_panel(shares, "empty")
+    plt.close(fig)
+    plt.close(losses)
+    assert shares.empty and df.groupby(["method", "x"])[list(plots.METRICS)].mean().empty
+    assert {c.verdict for c in claims.sweep_claims({"fig6": df})} == {"not comparable"}

@@ -9,7 +9,7 @@ from lain import channel, energy
 
 def test_hover_power_from_table2_airframe(params):
     # sqrt((2 * 9.81)^3 / (2 pi * 0.2 * 4 * 1.225)) = sqrt(7552.8 / 6.1575) = 35.02 W
-    assert params.scenario.hover_power_w == pytest.approx(35.0, abs=0.05)
+    assert energy.airframe_hover_power_w(params.scenario.flight) == pytest.approx(35.0, abs=0.05)
     assert energy.hover_power_w(2.0, 9.81, 0.2, 4, 1.225) == pytest.approx(35.0224, abs=1e-3)
 
 

@@ -35,6 +35,6 @@ def test_the_run_record_and_the_benchmarks_use_it(known, tmp_path):
     assert bench._machine().startswith("Some CPU 9000, ")
     assert bench._machine().endswith(f", python {platform.python_version()}")
     # the learners' benchmarks train before they describe: read what they call instead
-    from lain.marl import bench as train_bench, learn_bench
+    from lain.tools import learn_bench, train_bench
     for mod in (train_bench, learn_bench):
         assert "describe(" in inspect.getsource(mod) and "cpu_count" not in inspect.getsource(mod)

@@ -90,7 +90,7 @@ def test_validation_curve_is_fixed_and_changes_no_weight(tiny_params, method, tm
 
 
 def test_learn_benchmark_reports_time_to_quality(tiny_params):
-    from lain.marl.learn_bench import bench_learn, steps_to
+    from lain.tools.learn_bench import bench_learn, steps_to
     out = bench_learn(methods=("happo",), seeds=(0,), workers=1, params=tiny_params,
                       steps=3 * 8 * 20)
     assert out["bench"] == "learn"
@@ -110,7 +110,7 @@ def test_learn_benchmark_reports_time_to_quality(tiny_params):
 def test_train_benchmark_keeps_its_keys():
     """`python -m lain.bench train --json` is read by outside checks: `rows` (one per method,
     the fast path) keep their keys; the reference path and the speed-up come beside them."""
-    from lain.marl.bench import bench_train
+    from lain.tools.train_bench import bench_train
     out = bench_train(methods=("happo",), updates=1, reference=True,
                       overrides={**SCENARIO, **TRAINING, "training.n_envs": 2})
     assert [r["method"] for r in out["rows"]] == ["happo"]

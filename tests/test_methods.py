@@ -1,15 +1,20 @@
 """The method registry, your own policy through evaluate(), and the one masked-action rule."""
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pandas as pd
 import pytest
 
-from lain import methods
+from lain import method_info, methods
 from lain.baselines import all_local
 from lain.config import with_overrides
 from lain.env import BatchedEnv, run
 from lain.evaluate import evaluate
 from lain.methods import Method, figure_methods, get, make_method, names, register
 
+ROOT = Path(__file__).resolve().parents[1]
 SMALL = {"scenario.slots": 12, "scenario.epoch_slots": 6, "scenario.k_pull": 6}
 METRICS = ["completion_ratio", "avg_latency_s", "energy_efficiency_bit_per_j", "episode_reward"]
 
@@ -59,12 +64,41 @@ def test_one_registration_adds_a_method_to_the_figures(params):
         register(Method("my-abs", "baseline", "all to the ABS (mine)", "teal", "*", "-", "vcg",
                         lambda params, seed: everything_to_the_abs, in_figures=True))
         assert figure_methods()[-1] == "my-abs"
+        assert method_info.figure_methods()[-1] == "my-abs"      # what the figures read
         df = evaluate("my-abs", with_overrides(params, SMALL), episodes=2, seed=1)
         assert set(df.method) == {"my-abs"}
         from lain import plots
         assert plots.style("my-abs") == ("teal", "*", "all to the ABS (mine)", "-")
     finally:
         methods.METHODS.pop("my-abs", None)
+
+
+def test_the_registry_is_one_and_every_made_method_has_its_factory():
+    assert methods.METHODS is method_info.METHODS
+    made = {n for n in names() if get(n).offloader is not None}
+    assert made == set(methods.FACTORIES) >= set(names(*method_info.MADE))
+    with pytest.raises(ValueError, match="needs an offloader factory"):
+        register(Method("no-factory", "baseline", "x", "k", "o", "-"))
+    with pytest.raises(ValueError, match="kind: must be one of"):
+        register(Method("no-kind", "other", "x", "k", "o", "-"))
+    assert "no-factory" not in names() and "no-kind" not in names()
+
+
+def test_the_method_metadata_loads_no_offloader():
+    """What the figures and the report read of the methods (names, kinds, looks) imports none of
+    the simulator: lain.methods attaches the factories."""
+    code = ("import sys, lain.method_info, lain.plots, lain.results, lain.readme; "
+            "assert lain.method_info.figure_methods(); "
+            "bad = [m for m in sys.modules if m in ('lain.env', 'lain.baselines', 'lain.obs_rule', "
+            "'lain.decisions', 'lain.decision_kernels', 'lain.bounds', 'lain.evaluate', "
+            "'lain.methods') or m.startswith('lain.marl')]; assert not bad, bad")
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)
+
+
+def test_the_trained_learners_are_the_ones_lain_marl_trains():
+    from lain.marl.train import METHODS
+    from lain.results import TRAINED
+    assert TRAINED == METHODS
 
 
 def test_masked_choice_raises_naming_where(params):

@@ -9,7 +9,8 @@ import pytest
 import yaml
 
 from lain import readme
-from lain.claims import Claim, claims_table
+from lain.tables import claims_table
+from lain.verdicts import Claim
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -20,8 +20,8 @@ import yaml
 from lain.config import with_overrides
 from lain.marl import CheckpointError, train, train_seeds
 from lain.marl.checkpoint import read_checkpoint, save_checkpoint
-from lain.marl.train import TRAINING_CODE, code_fingerprint
-from test_marl import base_params, fake_factory, tiny, weights  # noqa: F401 (fixture)
+from lain.marl.train import TRAINING_CODE, code_fingerprint, default_env_factory
+from test_marl import base_params, tiny, weights  # noqa: F401 (fixture)
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -37,7 +37,7 @@ def _interrupted(method, params, seed, out, at_update=3):
     def flaky(update):
         if update == at_update:
             raise KeyboardInterrupt
-        return fake_factory()(update)
+        return default_env_factory(params, seed)(update)
     with pytest.raises(KeyboardInterrupt):
         train(method, params, seed, out, progress=False, make_env=flaky, foreign="restart")
     assert read_checkpoint(out / "checkpoint.pt")["update"] == at_update - 1
@@ -47,11 +47,11 @@ def _interrupted(method, params, seed, out, at_update=3):
 def test_restart_resumes_an_interrupted_run_to_the_same_weights(base_params, method, tmp_path,
                                                                 capsys):
     params = tiny(base_params)
-    full = train(method, params, 3, tmp_path / "full", progress=False, make_env=fake_factory())
+    full = train(method, params, 3, tmp_path / "full", progress=False)
     _interrupted(method, params, 3, tmp_path / "cut")
     capsys.readouterr()
     resumed = train(method, params, 3, tmp_path / "cut", progress=False,
-                    make_env=fake_factory(), foreign="restart")
+                    foreign="restart")
     assert "resuming from update 2 of 4" in capsys.readouterr().out
     pd.testing.assert_frame_equal(full.curve(), resumed.curve())
     _same_weights(full.checkpoint, resumed.checkpoint)
@@ -60,30 +60,30 @@ def test_restart_resumes_an_interrupted_run_to_the_same_weights(base_params, met
 def test_restart_discards_a_checkpoint_of_another_run(base_params, tmp_path, capsys):
     params = tiny(base_params)
     other = with_overrides(params, {"training.clip": 0.1})
-    train("happo", other, 0, tmp_path / "r", progress=False, make_env=fake_factory())
+    train("happo", other, 0, tmp_path / "r", progress=False)
     (tmp_path / "r" / "curve.csv").write_text("update\n1\n2\n3\n4\n5\n6\n7\n8\n9\n")
     capsys.readouterr()
-    res = train("happo", params, 0, tmp_path / "r", progress=False, make_env=fake_factory(),
+    res = train("happo", params, 0, tmp_path / "r", progress=False,
                 foreign="restart")
     note = capsys.readouterr().out.strip().splitlines()
     assert len(note) == 1 and "belongs to another run" in note[0] and "training.clip" in note[0]
     assert "starts over" in note[0]
-    ref = train("happo", params, 0, tmp_path / "ref", progress=False, make_env=fake_factory())
+    ref = train("happo", params, 0, tmp_path / "ref", progress=False)
     pd.testing.assert_frame_equal(res.curve(), ref.curve())    # its curve.csv went with it
     _same_weights(res.checkpoint, ref.checkpoint)
     # another method or seed in the same folder: the same
-    train("dhappo", params, 0, tmp_path / "r", progress=False, make_env=fake_factory(),
+    train("dhappo", params, 0, tmp_path / "r", progress=False,
           foreign="restart")
     assert "method" in capsys.readouterr().out
 
 
 def test_restart_discards_a_complete_or_longer_run(base_params, tmp_path, capsys):
     params = tiny(base_params)                                  # 4 updates
-    ref = train("happo", params, 0, tmp_path / "ref", progress=False, make_env=fake_factory())
+    ref = train("happo", params, 0, tmp_path / "ref", progress=False)
     # complete: dvc reruns a stage only when a dependency changed, so this one is stale
-    train("happo", params, 0, tmp_path / "done", progress=False, make_env=fake_factory())
+    train("happo", params, 0, tmp_path / "done", progress=False)
     capsys.readouterr()
-    res = train("happo", params, 0, tmp_path / "done", progress=False, make_env=fake_factory(),
+    res = train("happo", params, 0, tmp_path / "done", progress=False,
                 foreign="restart")
     assert "already at update 4 of the 4 asked for" in capsys.readouterr().out
     assert res.updates == 4
@@ -91,16 +91,16 @@ def test_restart_discards_a_complete_or_longer_run(base_params, tmp_path, capsys
     _same_weights(res.checkpoint, ref.checkpoint)
     # past the updates asked for
     train("happo", tiny(base_params, **{"training.total_env_steps": 6 * 4 * 6}), 0,
-          tmp_path / "long", progress=False, make_env=fake_factory())
-    res = train("happo", params, 0, tmp_path / "long", progress=False, make_env=fake_factory(),
+          tmp_path / "long", progress=False)
+    res = train("happo", params, 0, tmp_path / "long", progress=False,
                 foreign="restart")
     assert "already at update 6 of the 4 asked for" in capsys.readouterr().out
     assert res.updates == 4 and len(res.curve()) == 4
     _same_weights(res.checkpoint, ref.checkpoint)
     # finished at a shorter budget: not an interrupted run either (raise mode would extend it)
     train("happo", tiny(base_params, **{"training.total_env_steps": 48}), 0, tmp_path / "short",
-          progress=False, make_env=fake_factory())
-    res = train("happo", params, 0, tmp_path / "short", progress=False, make_env=fake_factory(),
+          progress=False)
+    res = train("happo", params, 0, tmp_path / "short", progress=False,
                 foreign="restart")
     assert "a finished run (update 2 of its 2)" in capsys.readouterr().out
     pd.testing.assert_frame_equal(res.curve(), ref.curve())
@@ -108,7 +108,7 @@ def test_restart_discards_a_complete_or_longer_run(base_params, tmp_path, capsys
 
 def test_restart_discards_an_unreadable_checkpoint(base_params, tmp_path, capsys):
     (tmp_path / "checkpoint.pt").write_bytes(b"not a checkpoint")
-    res = train("happo", tiny(base_params), 0, tmp_path, progress=False, make_env=fake_factory(),
+    res = train("happo", tiny(base_params), 0, tmp_path, progress=False,
                 foreign="restart")
     assert "not a readable checkpoint" in capsys.readouterr().out and res.updates == 4
 
@@ -122,19 +122,19 @@ def _with_other_code(path: Path) -> None:
 def test_code_change_restarts_in_restart_mode_and_warns_in_raise_mode(base_params, tmp_path,
                                                                       capsys):
     params = tiny(base_params)
-    full = train("happo", params, 0, tmp_path / "full", progress=False, make_env=fake_factory())
+    full = train("happo", params, 0, tmp_path / "full", progress=False)
     assert read_checkpoint(full.checkpoint)["code"] == code_fingerprint()
     for mode in ("restart", "raise"):
         _interrupted("happo", params, 0, tmp_path / mode)
         _with_other_code(tmp_path / mode / "checkpoint.pt")
     capsys.readouterr()
     res = train("happo", params, 0, tmp_path / "restart", progress=False,
-                make_env=fake_factory(), foreign="restart")
+                foreign="restart")
     assert "written by other training code" in capsys.readouterr().out
     pd.testing.assert_frame_equal(res.curve(), full.curve())
     with pytest.warns(UserWarning, match="other training code"):
         res = train("happo", params, 0, tmp_path / "raise", progress=False,
-                    make_env=fake_factory(), foreign="raise")
+                    foreign="raise")
     assert "resuming from update 2 of 4" in capsys.readouterr().out
     _same_weights(res.checkpoint, full.checkpoint)     # resumed: the code did not really change
     assert read_checkpoint(res.checkpoint)["code"] == code_fingerprint()
@@ -142,16 +142,16 @@ def test_code_change_restarts_in_restart_mode_and_warns_in_raise_mode(base_param
 
 def test_raise_mode_is_unchanged(base_params, tmp_path):
     params = tiny(base_params, **{"training.total_env_steps": 24})
-    train("happo", params, 0, tmp_path, progress=False, make_env=fake_factory())
+    train("happo", params, 0, tmp_path, progress=False)
     with pytest.raises(CheckpointError, match=r"training\.clip"):
         train("happo", with_overrides(params, {"training.clip": 0.1}), 0, tmp_path,
-              progress=False, make_env=fake_factory())
+              progress=False)
     with pytest.raises(CheckpointError, match="method"):
-        train("dhappo", params, 0, tmp_path, progress=False, make_env=fake_factory(),
+        train("dhappo", params, 0, tmp_path, progress=False,
               foreign="raise")
     with warnings.catch_warnings():
         warnings.simplefilter("error")                 # same code: no warning
-        res = train("happo", params, 0, tmp_path, progress=False, make_env=fake_factory())
+        res = train("happo", params, 0, tmp_path, progress=False)
     assert res.updates == 1
     with pytest.raises(ValueError, match="foreign"):
         train("happo", params, 0, tmp_path, progress=False, foreign="ignore")
@@ -202,12 +202,12 @@ def _copy_repo(dst: Path) -> Path:
 
 def test_the_fingerprint_moves_with_the_training_code_only(tmp_path):
     """A line added to a module training runs changes it; one added to a tool beside the
-    learners that the train notebook does not import (lain/marl/study.py), or to lain/readme.py,
+    learners that the train notebook does not import (lain/tools/study.py), or to lain/readme.py,
     does not."""
     root = _copy_repo(tmp_path)
     before = code_fingerprint(root)
     assert before == code_fingerprint(ROOT)
-    for tool in ("lain/marl/study.py", "lain/readme.py"):
+    for tool in ("lain/tools/study.py", "lain/readme.py"):
         assert tool not in TRAINING_CODE
         with open(root / tool, "a") as f:
             f.write("# a comment\n")

@@ -1,6 +1,6 @@
 """The tools that choose training settings and explain D-HAPPO against HAPPO: the paired
-comparison of `python -m lain.bench learn` outputs (lain.marl.study) and the latent's share of a
-decision's randomness (lain.marl.latent), on hand-made inputs."""
+comparison of `python -m lain.bench learn` outputs (lain.tools.study) and the latent's share of a
+decision's randomness (lain.tools.latent), on hand-made inputs."""
 from __future__ import annotations
 
 import math
@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 import torch
 
-from lain.marl.latent import latent_information
-from lain.marl.study import compare, completion_at, table
+from lain.tools.latent import latent_information
+from lain.tools.study import compare, completion_at, table
 
 pytestmark = pytest.mark.no_kernels
 

@@ -1,37 +1,40 @@
 """Actors: one interface, two bodies (model.md §10).
 
-An actor maps a batch of observations (B, obs_dim) and a batch of stored noise (B, noise_dim) to
-logits laid out (B, n_dest, k_pull): one categorical over destinations per pulled-task slot. The
-destination axis is the middle one on purpose: torch's CPU reductions over a short innermost axis
-(9 destinations) are an order of magnitude slower than over a middle one.
+An actor decides one task: it maps a batch of decision observations (B, obs_dim) and a batch
+of stored noise (B, noise_dim) to logits (B, n_dest, 1), one categorical over the
+destinations (the trailing axis is the decision's: the masked categorical below works on
+(B, D, K) and torch's CPU reductions over a middle axis are the fast ones). Both bodies end in
+the same per-destination head (DestHead).
 
 - ``MLPActor``: HARL's stochastic MLP policy (input LayerNorm, [Linear, act, LayerNorm] x 2,
   orthogonal init, output gain 0.01). noise_dim = 0.
-- ``DiffusionActor``: encoder phi(o); latent z_K ~ N(0, I) (the stored noise); K deterministic
-  DDIM steps (VP schedule) of a denoiser D_theta(z_t, phi(o), t) that predicts the clean latent
-  (Eq. 41) with a sinusoidal time embedding; decoder psi(z_0) -> logits. Given its noise the chain
-  is deterministic, so the old and the new policy are compared on the same latent sample, and
-  gradients flow through all K steps.
+- ``DiffusionActor``: encoder phi(o); latent z_K ~ N(0, I) (the stored noise, one per
+  decision); K deterministic DDIM steps (VP schedule) of a denoiser D_theta(z_t, phi(o), t)
+  that predicts the clean latent (Eq. 41) with a sinusoidal time embedding; decoder psi(z_0)
+  -> features for the head. Given its noise the chain is deterministic, so the old and the new
+  policy are compared on the same latent sample, and gradients flow through all K steps.
 
-The masked distribution helpers below are shared by both actors, the update and the evaluator.
+Each actor also hands out its weights as float32 arrays (`arrays()`), the form the compiled
+acting (lain.marl.speed.compiled_acting) reads: the module that lays out the layers is the one
+that unpacks them. The masked distribution helpers below are shared by the actors, the update
+and acting.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 from torch import Tensor, nn
 
-from lain.marl.tanh import Tanh   # the actors' tanh: training and acting compute the same
+from lain.decisions import layout_of
+from lain.marl.speed.tanh import Tanh   # the actors' tanh: training and acting compute the same
 
-__all__ = ["ActorOut", "MLPActor", "DiffusionActor", "SlotHead", "DestHead", "LogScale",
-           "make_actor",
-           "masked_probs",
-           "slot_log_prob_and_entropy", "log_prob_and_entropy", "sample_actions", "act_all",
-           "draw_latents", "LATENT_SHARES",
-           "StackedActors",
-           "vp_alpha_bar", "Tanh", "ACTIVATIONS"]
+__all__ = ["ActorOut", "Sizes", "MLPActor", "DiffusionActor", "DestHead", "MLPBase", "make_actor",
+           "masked_probs", "slot_log_prob_and_entropy", "log_prob_and_entropy",
+           "sample_actions", "draw_latents", "vp_alpha_bar", "Tanh", "ACTIVATIONS",
+           "LOGIT_BOUND"]
 
 
 ACTIVATIONS = {"tanh": Tanh, "relu": nn.ReLU, "sigmoid": nn.Sigmoid, "selu": nn.SELU,
@@ -40,7 +43,7 @@ ACTIVATIONS = {"tanh": Tanh, "relu": nn.ReLU, "sigmoid": nn.Sigmoid, "selu": nn.
 
 @dataclass
 class ActorOut:
-    logits: Tensor                  # (B, n_dest, k_pull), unmasked
+    logits: Tensor                  # (B, n_dest, 1), unmasked
     features: Tensor | None = None  # diffusion: the phi(o) term of D_theta's first layer
     time_h: Tensor | None = None    # diffusion: its time terms, (K, hidden)
     latent: Tensor | None = None    # diffusion: the denoised z_0 (B, latent_dim)
@@ -53,86 +56,52 @@ def _linear(n_in: int, n_out: int, gain: float) -> nn.Linear:
     return layer
 
 
-class LogScale(nn.Module):
-    """A fixed input transform (training.input_scale 'log'): columns `cols` of the input read as
-    ln(1 + x / unit) / ln(1 + 1 / unit), the others as they are. The divisor keeps the inputs
-    at the linear scale's size (0 -> 0, the quantity's reference 1 -> 1, ten times it ~1.5):
-    read raw, logs up to ~7 saturated the DestHead's tanh units, which take the rows without a
-    LayerNorm. No weights: rebuilt from the checkpoint's sizes (lain.decisions.log_columns), so
-    a state dict does not change with it."""
-
-    def __init__(self, cols, units):
-        super().__init__()
-        units = torch.as_tensor(units, dtype=torch.float32)
-        self.register_buffer("cols", torch.as_tensor(cols, dtype=torch.long), persistent=False)
-        self.register_buffer("units", units, persistent=False)
-        self.register_buffer("gains", 1.0 / torch.log1p(1.0 / units), persistent=False)
-
-    def forward(self, x: Tensor) -> Tensor:
-        y = x.clone()
-        y[..., self.cols] = torch.log1p(x[..., self.cols] / self.units) * self.gains
-        return y
+def _np(x: Tensor) -> np.ndarray:
+    """A tensor as a C-ordered float32 array (a 0-d tensor stays 0-d)."""
+    return np.array(x.detach().cpu().numpy(), dtype=np.float32, order="C")
 
 
-def _inputs(scale: LogScale | None) -> nn.Module:
-    return nn.Identity() if scale is None else scale
-
-
-def _mlp(n_in: int, hidden: int, activation: str, layer_norm: bool = True) -> nn.Sequential:
+class MLPBase(nn.Sequential):
     """HARL's MLPBase: LayerNorm(input), then [Linear, act, LayerNorm] twice."""
-    gain = nn.init.calculate_gain(activation)
-    act = ACTIVATIONS[activation]
-    layers: list[nn.Module] = [nn.LayerNorm(n_in)] if layer_norm else []
-    for i in range(2):
-        layers += [_linear(n_in if i == 0 else hidden, hidden, gain), act(), nn.LayerNorm(hidden)]
-    return nn.Sequential(*layers)
 
-
-class SlotHead(nn.Module):
-    """The logits of every task slot from ONE set of weights (training.actor_head: shared):
-        logits[:, :, k] = W_2 act(W_h h + W_f f_k + b_1) + b_2,
-    h the actor's features (B, hidden), f_k = (present, size, slack, k / k_pull) slot k's task
-    read from the observation. Every slot's experience then trains the same weights, where
-    the per-slot head (a Linear to n_dest * k_pull) learns each slot's mapping on its own."""
-
-    def __init__(self, hidden: int, n_dest: int, k_pull: int, slots: tuple[slice, ...],
-                 activation: str):
-        super().__init__()
+    def __init__(self, n_in: int, hidden: int, activation: str):
         gain = nn.init.calculate_gain(activation)
-        self.n_dest, self.k_pull, self.slots = n_dest, k_pull, slots
-        self.h_in = _linear(hidden, hidden, gain)
-        self.f_in = nn.Linear(len(slots) + 1, hidden, bias=False)
-        nn.init.orthogonal_(self.f_in.weight, gain=gain)
-        self.act = ACTIVATIONS[activation]()
-        self.out = _linear(hidden, n_dest, gain=0.01)             # HARL: near-uniform at start
-        self.register_buffer("position", torch.arange(k_pull, dtype=torch.float32) / k_pull,
-                             persistent=False)
+        act = ACTIVATIONS[activation]
+        layers: list[nn.Module] = [nn.LayerNorm(n_in)]
+        for i in range(2):
+            layers += [_linear(n_in if i == 0 else hidden, hidden, gain), act(),
+                       nn.LayerNorm(hidden)]
+        super().__init__(*layers)
 
-    def slot_features(self, obs: Tensor) -> Tensor:
-        """(..., k_pull, n_slot_features + 1) from observations (..., obs_dim)."""
-        pos = self.position.expand(*obs.shape[:-1], self.k_pull)
-        return torch.stack([obs[..., s] for s in self.slots] + [pos], dim=-1)
+    @torch.no_grad()
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Its weights for the compiled forward pass: a Linear's weight transposed (in, out),
+        the second one also as torch keeps it (out, in: `w2_t`)."""
+        ln0, lin1, _, ln1, lin2, _, ln2 = self
+        return dict(ln0_w=_np(ln0.weight), ln0_b=_np(ln0.bias), w1=_np(lin1.weight.t()),
+                    b1=_np(lin1.bias), ln1_w=_np(ln1.weight), ln1_b=_np(ln1.bias),
+                    w2=_np(lin2.weight.t()), b2=_np(lin2.bias), ln2_w=_np(ln2.weight),
+                    ln2_b=_np(ln2.bias), w2_t=_np(lin2.weight))
 
-    def forward(self, h: Tensor, obs: Tensor) -> Tensor:
-        z = self.act(self.h_in(h).unsqueeze(1) + self.f_in(self.slot_features(obs)))
-        return self.out(z).transpose(1, 2).contiguous()            # (B, n_dest, k_pull)
+
+def _mlp(n_in: int, hidden: int, activation: str) -> MLPBase:
+    return MLPBase(n_in, hidden, activation)
 
 
 class DestHead(nn.Module):
-    """The logit of every destination from ONE set of weights (training.decision: task; one
-    decision, k_pull = 1):
+    """The logit of every destination from ONE set of weights:
         logits[:, d, 0] = w_2 . act(W_h h + W_g g_d + b_1) + b_2,
-    h the actor's features (B, hidden), g_d destination d's features read from the observation
-    (lain.decisions.DEST_FEATURES: its upload, wait, compute, slack, admissibility, energy and
-    kind), followed by the observation's columns `task` (training.dest_inputs 'row_task': the
-    task's size and time to deadline), so that one unit can weigh a destination's rate against
-    the task's size directly, not only through h. Every destination's row trains the same
-    weights: what makes a destination good is learned once, not once per destination index."""
+    h the actor's features (B, hidden), g_d destination d's row of the observation
+    (lain.decisions: its link, queue, CPU and kind, or the derived features), followed by the
+    observation's columns `task` (the task's size and time to deadline), so that one unit can
+    weigh a destination's rate against the task's size directly, not only through h. Every
+    destination's row trains the same weights: what makes a destination good is learned once,
+    not once per destination index."""
 
     WIDTH = 32   # the per-destination layer: applied n_dest times per decision, kept narrow
 
     def __init__(self, hidden: int, n_dest: int, dest: slice, activation: str,
-                 task: tuple[int, ...] = ()):
+                 task: tuple[int, ...]):
         super().__init__()
         gain = nn.init.calculate_gain(activation)
         self.n_dest, self.dest, self.task = n_dest, dest, tuple(task)
@@ -146,8 +115,6 @@ class DestHead(nn.Module):
     def dest_features(self, obs: Tensor) -> Tensor:
         """(..., n_dest, n_features + len(task)) from observations (..., obs_dim)."""
         rows = obs[..., self.dest].unflatten(-1, (self.n_dest, self.n_features))
-        if not self.task:
-            return rows
         task = obs[..., list(self.task)].unsqueeze(-2).expand(*rows.shape[:-1], len(self.task))
         return torch.cat([rows, task], -1)
 
@@ -155,47 +122,33 @@ class DestHead(nn.Module):
         z = self.act(self.h_in(h).unsqueeze(1) + self.f_in(self.dest_features(obs)))
         return self.out(z)                                         # (B, n_dest, 1)
 
-
-def _obs_head(hidden: int, n_dest: int, k_pull: int, activation: str, slots, dest, task=()
-              ) -> nn.Module | None:
-    """The head that reads the observation besides the body's features: SlotHead (`slots`),
-    DestHead (`dest`, one decision; `task`: the task's columns it also reads), or None (a
-    plain Linear head)."""
-    if dest is not None:
-        if k_pull != 1:
-            raise ValueError(f"DestHead: one decision per sample (k_pull 1), got {k_pull}")
-        return DestHead(hidden, n_dest, dest, activation, task)
-    if slots is not None:
-        return SlotHead(hidden, n_dest, k_pull, slots, activation)
-    return None
+    @torch.no_grad()
+    def arrays(self) -> dict[str, np.ndarray]:
+        return dict(h_w=_np(self.h_in.weight.t()), h_b=_np(self.h_in.bias),
+                    f_w=_np(self.f_in.weight.t()), o_w=_np(self.out.weight[0]),
+                    o_b=_np(self.out.bias[0]), h_w_t=_np(self.h_in.weight))
 
 
 class MLPActor(nn.Module):
     noise_dim = 0
 
-    def __init__(self, obs_dim: int, k_pull: int, n_dest: int, hidden: int, activation: str,
-                 slots: tuple[slice, ...] | None = None, dest: slice | None = None,
-                 task: tuple[int, ...] = (), scale: LogScale | None = None):
+    def __init__(self, obs_dim: int, n_dest: int, hidden: int, activation: str, dest: slice,
+                 task: tuple[int, ...]):
         super().__init__()
-        self.k_pull, self.n_dest = k_pull, n_dest
-        self.inputs = _inputs(scale)        # body and head read the observation through it
+        self.n_dest, self.activation = n_dest, activation
         self.body = _mlp(obs_dim, hidden, activation)
-        head = _obs_head(hidden, n_dest, k_pull, activation, slots, dest, task)
-        if head is None:
-            self.head = _linear(hidden, n_dest * k_pull, gain=0.01)   # HARL: near-uniform at start
-        else:
-            self.obs_head = head
+        self.obs_head = DestHead(hidden, n_dest, dest, activation, task)
 
     def forward(self, obs: Tensor, noise: Tensor | None = None) -> ActorOut:
-        obs = self.inputs(obs)
-        h = self.body(obs)
-        if hasattr(self, "obs_head"):
-            return ActorOut(self.obs_head(h, obs))
-        return ActorOut(self.head(h).view(-1, self.n_dest, self.k_pull))
+        return ActorOut(self.obs_head(self.body(obs), obs))
 
     def aux_loss(self, out: ActorOut, target: Tensor, weight: Tensor,
                  generator: torch.Generator | None) -> Tensor:
         return out.logits.new_zeros(())
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Its weights for the compiled forward pass (lain.marl.speed.compiled_acting)."""
+        return {**self.body.arrays(), **self.obs_head.arrays()}
 
 
 def vp_alpha_bar(steps: int, beta_min: float = 0.1, beta_max: float = 10.0) -> Tensor:
@@ -218,13 +171,11 @@ def sinusoidal(t: Tensor, dim: int) -> Tensor:
 class DiffusionActor(nn.Module):
     TIME_DIM = 16
 
-    def __init__(self, obs_dim: int, k_pull: int, n_dest: int, hidden: int, activation: str,
-                 latent_dim: int, steps: int, slots: tuple[slice, ...] | None = None,
-                 dest: slice | None = None, task: tuple[int, ...] = (),
-                 scale: LogScale | None = None):
+    def __init__(self, obs_dim: int, n_dest: int, hidden: int, activation: str,
+                 latent_dim: int, steps: int, dest: slice, task: tuple[int, ...]):
         super().__init__()
-        self.k_pull, self.n_dest, self.noise_dim, self.steps = k_pull, n_dest, latent_dim, steps
-        self.inputs = _inputs(scale)
+        self.n_dest, self.noise_dim, self.steps = n_dest, latent_dim, steps
+        self.activation = activation
         gain = nn.init.calculate_gain(activation)
         act = ACTIVATIONS[activation]
         self.act = act()
@@ -238,13 +189,9 @@ class DiffusionActor(nn.Module):
         nn.init.orthogonal_(self.d_cond.weight, gain=gain)
         self.d_hidden = _linear(hidden, hidden, gain)
         self.d_out = _linear(hidden, latent_dim, gain=1.0)
-        head = _obs_head(hidden, n_dest, k_pull, activation, slots, dest, task)
-        if head is None:                                                               # psi
-            self.decoder = nn.Sequential(_linear(latent_dim, hidden, gain), act(),
-                                         _linear(hidden, n_dest * k_pull, gain=0.01))
-        else:   # psi(z_0) -> features, then the head with each slot's task or destination's row
-            self.decoder = nn.Sequential(_linear(latent_dim, hidden, gain), act())
-            self.obs_head = head
+        head = DestHead(hidden, n_dest, dest, activation, task)   # drawn before psi's weights
+        self.decoder = nn.Sequential(_linear(latent_dim, hidden, gain), act())       # psi
+        self.obs_head = head
         abar = vp_alpha_bar(steps)
         self.register_buffer("abar", abar.float(), persistent=False)
         self.register_buffer("t_emb", sinusoidal(torch.arange(1, steps + 1), self.TIME_DIM),
@@ -262,7 +209,6 @@ class DiffusionActor(nn.Module):
         return self.d_out(self.act(self.d_hidden(h)))
 
     def forward(self, obs: Tensor, noise: Tensor) -> ActorOut:
-        obs = self.inputs(obs)
         feat = self.encoder(obs)
         cond = self.d_cond(feat)
         time_h = self.time_mlp(self.t_emb) + self.d_z.bias      # (K, hidden), shared by the batch
@@ -272,10 +218,7 @@ class DiffusionActor(nn.Module):
             if i > 0:   # DDIM (eta = 0): back to t - 1 along the line through z_t and z_0
                 a, b = self.ddim[i]
                 z = (z * a).add_(z0, alpha=b)
-        if hasattr(self, "obs_head"):
-            logits = self.obs_head(self.decoder(z0), obs)
-        else:
-            logits = self.decoder(z0).view(-1, self.n_dest, self.k_pull)
+        logits = self.obs_head(self.decoder(z0), obs)
         return ActorOut(logits, features=cond, time_h=time_h, latent=z0)
 
     def aux_loss(self, out: ActorOut, target: Tensor, weight: Tensor,
@@ -283,7 +226,7 @@ class DiffusionActor(nn.Module):
         """L_diff (Eq. 40) on a target that means something: the clean latent that the old
         policy decoded into the logits the taken action was drawn from, weighted per sample by
         its positive (normalised) advantage, so the prior is pulled towards latents of better
-        than average joint actions. eps-prediction error via the implied eps of the z_0 head."""
+        than average actions. eps-prediction error via the implied eps of the z_0 head."""
         n = target.shape[0]
         i = torch.randint(0, self.steps, (n,), generator=generator).to(target.device)
         eps = torch.randn(target.shape, generator=generator).to(target.device)
@@ -293,22 +236,63 @@ class DiffusionActor(nn.Module):
         eps_hat = (z_t - ab.sqrt() * z0_hat) / (1 - ab).sqrt()
         return (weight * (eps - eps_hat).pow(2).mean(-1)).mean()
 
+    @torch.no_grad()
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Its weights for the compiled forward pass (lain.marl.speed.compiled_acting): the
+        encoder as `MLPBase.arrays`; the time terms of D_theta's first layer with d_z's bias
+        (K, hidden), once per snapshot; DDIM's step coefficients; psi; the head."""
+        lin, own = (lambda m: _np(m.weight.t())), (lambda m: _np(m.weight))   # noqa: E731
+        return {**self.encoder.arrays(), **self.obs_head.arrays(),
+                "d_cond": lin(self.d_cond), "d_cond_t": own(self.d_cond),
+                "time_h": _np(self.time_mlp(self.t_emb)) + _np(self.d_z.bias),
+                "d_z": lin(self.d_z), "d_h": lin(self.d_hidden), "d_h_t": own(self.d_hidden),
+                "d_hb": _np(self.d_hidden.bias), "d_out": lin(self.d_out),
+                "d_out_t": own(self.d_out), "d_outb": _np(self.d_out.bias),
+                "dec_w": lin(self.decoder[0]), "dec_b": _np(self.decoder[0].bias),
+                "ddim_a": np.array([a for a, _ in self.ddim], np.float32),
+                "ddim_b": np.array([b for _, b in self.ddim], np.float32)}
 
-def make_actor(method: str, obs_dim: int, k_pull: int, n_dest: int, hidden: int,
-               activation: str, latent_dim: int, steps: int,
-               slots: tuple[slice, ...] | None = None, dest: slice | None = None,
-               task: tuple[int, ...] = (), scale: LogScale | None = None) -> nn.Module:
-    """`slots`: where each task slot's features sit in the observation (present, size, slack),
-    for the shared head (training.actor_head: shared); `dest`: where the destinations' rows
-    sit, for the per-task decision's DestHead (training.decision: task), `task` the task's
-    columns it also reads; neither: the per-slot head. `scale`: the input transform
-    (training.input_scale 'log'), None for the observation as it is."""
+
+def make_actor(method: str, obs_dim: int, n_dest: int, hidden: int, activation: str,
+               latent_dim: int, steps: int, dest: slice, task: tuple[int, ...]) -> nn.Module:
+    """`dest`: where the destinations' rows sit in a decision's observation; `task`: the
+    task's columns the head reads beside each row."""
     if method == "happo":
-        return MLPActor(obs_dim, k_pull, n_dest, hidden, activation, slots, dest, task, scale)
+        return MLPActor(obs_dim, n_dest, hidden, activation, dest, task)
     if method == "dhappo":
-        return DiffusionActor(obs_dim, k_pull, n_dest, hidden, activation, latent_dim, steps,
-                              slots, dest, task, scale)
+        return DiffusionActor(obs_dim, n_dest, hidden, activation, latent_dim, steps, dest, task)
     raise ValueError(f"method: must be one of ('happo', 'dhappo'), got {method!r}")
+
+
+@dataclass(frozen=True)
+class Sizes:
+    """Everything needed to rebuild the networks (stored in every checkpoint). An actor decides
+    one task (lain.decisions); `k_pull` is the scenario's, what a policy checks it plays."""
+    method: str
+    n_agents: int
+    obs_dim: int
+    state_dim: int
+    k_pull: int
+    n_dest: int
+    hidden: int
+    activation: str
+    latent_dim: int
+    diffusion_steps: int
+    observation: str = "paper"       # training.observation: paper | derived
+
+    def layout(self) -> dict[str, slice]:
+        return layout_of(self.observation, self.n_dest, self.n_agents)
+
+    def task_columns(self) -> tuple[int, int]:
+        """The task's size and time to deadline in a decision's observation, which the
+        DestHead reads beside each destination's row."""
+        task = self.layout()["task"]
+        return (task.start + 1, task.start + 2)
+
+    def make_actor(self) -> nn.Module:
+        return make_actor(self.method, self.obs_dim, self.n_dest, self.hidden, self.activation,
+                          self.latent_dim, self.diffusion_steps, self.layout()["dest"],
+                          self.task_columns())
 
 
 # --- the masked categorical, one per task slot ----------------------------------------------
@@ -390,158 +374,8 @@ def sample_actions(logits: Tensor, allowed: Tensor, generator: torch.Generator |
     return (cum <= thr.unsqueeze(1)).sum(1)
 
 
-# --- every agent's actor in one batched pass (acting only) --------------------------------------
-class _Stacked:
-    """Layer-by-layer copies of U modules of the same shape, applied to (U, B, n) at once with
-    batched matmuls. One op per layer instead of one per layer and agent: torch's per-op
-    overhead, not arithmetic, is what acting costs at these batch sizes."""
-
-    def __init__(self, modules: list[nn.Module]):
-        first = modules[0]
-        if isinstance(first, nn.Linear):
-            self.kind = "linear"
-            self.w = torch.stack([m.weight.t() for m in modules])                   # (U, in, out)
-            self.b = None if first.bias is None else torch.stack([m.bias for m in modules])[:, None]
-        elif isinstance(first, nn.LayerNorm):
-            self.kind, self.shape, self.eps = "norm", first.normalized_shape, first.eps
-            self.w = torch.stack([m.weight for m in modules])[:, None]              # (U, 1, n)
-            self.b = torch.stack([m.bias for m in modules])[:, None]
-        elif isinstance(first, (SlotHead, DestHead)):
-            self.kind = "slot_head" if isinstance(first, SlotHead) else "dest_head"
-            self.head = first
-            self.h_in, self.out = _Stacked([m.h_in for m in modules]), _Stacked([m.out for m in modules])
-            self.f_in = torch.stack([m.f_in.weight.t() for m in modules])           # (U, F, W)
-        elif isinstance(first, nn.Sequential):
-            self.kind = "seq"
-            self.parts = [_Stacked([m[i] for m in modules]) for i in range(len(first))]
-        else:                                       # an activation: the same for every agent
-            self.kind, self.fn = "elementwise", first
-
-    def __call__(self, x: Tensor, obs: Tensor | None = None) -> Tensor:
-        if self.kind == "dest_head":     # x (U, E, hidden), obs (U, E, obs_dim) -> (U, E, 1, D)
-            U, E = x.shape[:2]
-            D = self.head.n_dest
-            g = self.head.dest_features(obs).reshape(U, E * D, -1)               # (U, E D, F)
-            z = torch.bmm(g, self.f_in).view(U, E, D, -1)
-            z = self.head.act(z + self.h_in(x).unsqueeze(2)).view(U, E * D, -1)
-            return self.out(z).view(U, E, 1, D)
-        if self.kind == "slot_head":     # x (U, E, hidden), obs (U, E, obs_dim) -> (U, E, K, D)
-            U, E = x.shape[:2]
-            f = self.head.slot_features(obs).reshape(U, -1, self.f_in.shape[1])   # (U, E K, F)
-            z = torch.bmm(f, self.f_in).view(U, E, self.head.k_pull, -1)
-            z = self.head.act(z + self.h_in(x).unsqueeze(2)).view(U, E * self.head.k_pull, -1)
-            return self.out(z).view(U, E, self.head.k_pull, -1)
-        if self.kind == "linear":
-            return torch.bmm(x, self.w) if self.b is None else torch.baddbmm(self.b, x, self.w)
-        if self.kind == "norm":
-            return torch.addcmul(self.b, nn.functional.layer_norm(x, self.shape, eps=self.eps),
-                                 self.w)
-        if self.kind == "seq":
-            for part in self.parts:
-                x = part(x)
-            return x
-        return self.fn(x)
-
-
-class StackedActors:
-    """The U actors' forward pass for acting, batched over agents: logits (E, U, D, K) from obs
-    (E, U, obs_dim) and noise (E, U, noise_dim). A snapshot of the weights: build a new one
-    after the actors change (HAPPO does so after every update). Same outputs as calling each
-    actor on its own, up to float rounding (tested)."""
-
-    @torch.no_grad()
-    def __init__(self, actors):
-        actors = list(actors)
-        first = actors[0]
-        self.n_agents, self.noise_dim = len(actors), first.noise_dim
-        self.n_dest, self.k_pull = first.n_dest, first.k_pull
-        self.inputs = first.inputs          # the same fixed transform for every agent
-        self.device = next(first.parameters()).device
-        part = lambda name: _Stacked([getattr(a, name) for a in actors])   # noqa: E731
-        if isinstance(first, DiffusionActor):
-            self.diffusion, self.steps, self.ddim, self.act = True, first.steps, first.ddim, first.act
-            self.encoder, self.d_cond, self.d_z, self.d_hidden, self.d_out, self.decoder = (
-                part(n) for n in ("encoder", "d_cond", "d_z", "d_hidden", "d_out", "decoder"))
-            # the time terms do not depend on the observation: once per snapshot (U, K, hidden)
-            t_emb = first.t_emb.expand(len(actors), *first.t_emb.shape)
-            self.time_h = part("time_mlp")(t_emb) + self.d_z.b
-            self.d_z.b = None
-        else:
-            self.diffusion = False
-            self.body = part("body")
-        self.obs_head = part("obs_head") if hasattr(first, "obs_head") else None
-        if self.obs_head is None and not self.diffusion:
-            self.head = part("head")
-
-    @torch.no_grad()
-    def logits(self, obs: Tensor, noise: Tensor) -> Tensor:
-        x = self.inputs(obs.transpose(0, 1))                     # (U, E, obs_dim)
-        E = obs.shape[0]
-        if not self.diffusion:
-            h = self.body(x)
-            if self.obs_head is not None:
-                return self.obs_head(h, x).permute(1, 0, 3, 2)    # (E, U, D, K)
-            out = self.head(h)
-        else:
-            cond = self.d_cond(self.encoder(x))                  # (U, E, hidden)
-            z = noise.transpose(0, 1)
-            for i in reversed(range(self.steps)):
-                h = self.act(self.d_z(z) + (cond + self.time_h[:, i:i + 1]))
-                z0 = self.d_out(self.act(self.d_hidden(h)))
-                if i > 0:
-                    a, b = self.ddim[i]
-                    z = (z * a).add_(z0, alpha=b)
-            out = self.decoder(z0)
-            if self.obs_head is not None:
-                return self.obs_head(out, x).permute(1, 0, 3, 2)
-        return out.view(self.n_agents, E, self.n_dest, self.k_pull).transpose(0, 1)
-
-
-LATENT_SHARES = ("decision", "agent", "team")
-
-
 def draw_latents(generator: torch.Generator | None, n_substeps: int, n_envs: int,
-                 n_agents: int, noise_dim: int, share: str = "decision") -> Tensor:
-    """The diffusion latents z_K ~ N(0, I) of one slot's decisions, (J, E, U, noise_dim)
-    (training.latent_share): `decision` draws every one afresh; `agent` one per (env, agent),
-    shared by its J decisions of the slot; `team` one per env, shared by every agent's. A
-    shared latent is drawn once and repeated, so fewer numbers are taken from `generator`;
-    `decision` takes exactly what a (J, E, U, noise_dim) draw takes."""
-    if share not in LATENT_SHARES:
-        raise ValueError(f"latent_share: must be one of {LATENT_SHARES}, got {share!r}")
-    if share == "decision":
-        return torch.randn(n_substeps, n_envs, n_agents, noise_dim, generator=generator)
-    who = n_agents if share == "agent" else 1
-    z = torch.randn(1, n_envs, who, noise_dim, generator=generator)
-    return z.expand(n_substeps, n_envs, n_agents, noise_dim).contiguous()
-
-
-@torch.no_grad()
-def act_all(actors, obs: Tensor, allowed: Tensor, generator: torch.Generator | None,
-            deterministic: bool = False, noise: Tensor | None = None,
-            uniform: Tensor | None = None, latent_share: str = "decision"
-            ) -> tuple[Tensor, Tensor]:
-    """Every agent's own actor on its own observation (`actors`: the actors, or a
-    StackedActors snapshot of them, which saves rebuilding it on every call).
-
-    obs (E, U, obs_dim), allowed (E, U, n_dest, k_pull) -> actions (E, U, k_pull) and the noise
-    they were drawn with (E, U, noise_dim). Deterministic: argmax under the mask and, for the
-    diffusion actor, the prior's mode z_K = 0 as the latent. Random draws come from `generator`
-    on the CPU, so a run is reproducible whatever the device; or pass them: `noise` (E, U,
-    noise_dim) and `uniform` (E, U, k_pull) (the per-task decisions draw a slot's at once,
-    lain.marl.fast.slot_draws). `latent_share`: one call is one slot of per-slot decisions,
-    so `decision` and `agent` both draw a latent per agent; `team` one per env for all agents.
-    """
-    stacked = actors if isinstance(actors, StackedActors) else StackedActors(actors)
-    E, U = obs.shape[:2]
-    if noise is None:
-        noise = torch.zeros(E, U, stacked.noise_dim)
-        if stacked.noise_dim and not deterministic:
-            noise = draw_latents(generator, 1, E, U, stacked.noise_dim, latent_share)[0]
-    device = stacked.device
-    noise, obs, allowed = noise.to(device), obs.to(device), allowed.to(device)
-    logits = stacked.logits(obs, noise)                          # (E, U, D, K)
-    flat = lambda x: x.reshape(E * U, *x.shape[2:])              # noqa: E731
-    actions = sample_actions(flat(logits), flat(allowed), generator, deterministic,
-                             None if uniform is None else flat(uniform))
-    return actions.view(E, U, -1), noise
+                 n_agents: int, noise_dim: int) -> Tensor:
+    """The diffusion latents z_K ~ N(0, I) of one slot's decisions, (J, E, U, noise_dim): a
+    fresh draw for every decision (the paper's)."""
+    return torch.randn(n_substeps, n_envs, n_agents, noise_dim, generator=generator)

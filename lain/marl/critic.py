@@ -15,16 +15,14 @@ class VCritic(nn.Module):
     `heads=None`: the team's V, shape (...,); `heads=n_agents`: each agent's own V from the same
     body, shape (..., n_agents), for credit by each UAV's own reward (training.credit 'agent')."""
 
-    def __init__(self, state_dim: int, hidden: int, activation: str, heads: int | None = None,
-                 scale: nn.Module | None = None):
+    def __init__(self, state_dim: int, hidden: int, activation: str, heads: int | None = None):
         super().__init__()
         self.heads = heads
-        self.inputs = nn.Identity() if scale is None else scale   # training.input_scale
         self.body = _mlp(state_dim, hidden, activation)
         self.out = _linear(hidden, heads or 1, gain=1.0)
 
     def forward(self, state: Tensor) -> Tensor:
-        v = self.out(self.body(self.inputs(state)))
+        v = self.out(self.body(state))
         return v.squeeze(-1) if self.heads is None else v
 
 

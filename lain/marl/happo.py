@@ -9,8 +9,9 @@ One update, as in HARL's on-policy HA runner:
      (and, for the diffusion actor, the auxiliary L_diff); then M *= new / old probability of
      this agent's actions on the whole batch (`next_factor`).
   4. The critic: clipped Huber value loss on normalised returns.
-Agents without an active task slot in a sample are left out of that agent's losses, entropy and
-minibatches (HARL's active masks); their factor contribution is 1.
+A sample is one sub-step of one episode (lain.decisions): an agent that decided no task there
+is left out of that sample's losses, entropy and minibatches (HARL's active masks), and its
+factor contribution is 1.
 """
 from __future__ import annotations
 
@@ -21,117 +22,21 @@ import torch
 from torch import Tensor, nn
 
 from lain.config import Training
-from lain.decisions import (LOG_UNITS, layout_of, log_columns, paper_state_layout,
-                            state_log_columns)
 from lain.marl.acting import Acting
-from lain.marl.actors import LogScale, act_all, make_actor, slot_log_prob_and_entropy
-from lain.marl.buffer import Rollout, gae
+from lain.marl.actors import Sizes, slot_log_prob_and_entropy
 from lain.marl.critic import ValueNorm, VCritic, value_loss
-from lain.marl.flat import FlatParams
+from lain.marl.rollout import Rollout, gae
+from lain.marl.speed.flat import FlatParams
 
 __all__ = ["HAPPO", "Sizes", "AgentBatch", "agent_ratio", "happo_actor_loss", "next_factor",
            "minibatches", "explained_variance"]
 
 
-@dataclass(frozen=True)
-class Sizes:
-    """Everything needed to rebuild the networks (stored in every checkpoint)."""
-    method: str
-    n_agents: int
-    obs_dim: int
-    state_dim: int
-    k_pull: int
-    n_dest: int
-    hidden: int
-    activation: str
-    latent_dim: int
-    diffusion_steps: int
-    actor_head: str = "per_slot"     # training.actor_head (defaults: checkpoints made before it)
-    n_areas: int = 0                 # locates the task-slot features in the observation
-    decision: str = "slot"           # training.decision: slot (k_pull heads) | task (one per task)
-    observation: str = "derived"     # training.observation (decision task): derived | paper
-    input_scale: str = "linear"      # training.input_scale (paper observation): linear | log | soft_log
-    dest_inputs: str = "row"         # training.dest_inputs (DestHead): row | row_task
-    latent_share: str = "decision"   # training.latent_share (diffusion): decision | agent | team
-
-    @property
-    def decisions_per_step(self) -> int:
-        """Task slots one actor call decides: k_pull (decision slot), 1 (decision task)."""
-        return 1 if self.decision == "task" else self.k_pull
-
-    def dest(self) -> slice | None:
-        """Where the destinations' rows sit in a task decision's observation (DestHead)."""
-        if self.decision != "task":
-            return None
-        return layout_of(self.observation, self.n_dest, self.n_agents)["dest"]
-
-    def slots(self) -> tuple[slice, ...] | None:
-        """Where the shared head reads each slot's task (present, size, slack); None for the
-        per-slot head (and for a task decision, whose DestHead reads the destinations)."""
-        if self.actor_head != "shared" or self.decision == "task":
-            return None
-        if self.n_areas < 1:
-            raise ValueError("training.actor_head: 'shared' needs the env's n_areas (where the "
-                             "task slots sit in the observation)")
-        from lain.env import obs_layout
-        layout = obs_layout(self.n_areas, self.n_dest, self.k_pull)
-        return tuple(layout[k] for k in ("task_present", "task_size", "task_slack"))
-
-    def task_columns(self) -> tuple[int, ...]:
-        """The task's size and time to deadline in a task decision's observation, which the
-        DestHead reads beside each destination's row (dest_inputs 'row_task'); else ()."""
-        if self.dest_inputs == "row":
-            return ()
-        if self.decision != "task":
-            raise ValueError("training.dest_inputs: 'row_task' needs training.decision 'task'")
-        task = layout_of(self.observation, self.n_dest, self.n_agents)["task"]
-        return (task.start + 1, task.start + 2)
-
-    def _paper_only(self) -> None:
-        if self.decision != "task" or self.observation != "paper":
-            raise ValueError(f"training.input_scale: {self.input_scale!r} reads the paper "
-                             "observation's raw quantities (training.decision 'task', "
-                             "observation 'paper'), got "
-                             f"decision {self.decision!r}, observation {self.observation!r}")
-
-    def actor_scale(self) -> LogScale | None:
-        """The actors' input transform (input_scale 'log'), None for the observation as is."""
-        if self.input_scale == "linear":
-            return None
-        self._paper_only()
-        return LogScale(*log_columns(self.n_dest, self.n_agents, self.k_pull,
-                                     LOG_UNITS[self.input_scale]))
-
-    def critic_scale(self) -> LogScale | None:
-        """The critic's: the same quantities of the state (paper_state_layout) on the same
-        scale. Every node is some UAV's destination (itself, another UAV, a TBS, the ABS), so
-        there are n_dest nodes."""
-        if self.input_scale == "linear":
-            return None
-        self._paper_only()
-        n = self.n_dest
-        if paper_state_layout(n, n, self.n_agents)["time"].stop != self.state_dim:
-            raise ValueError(f"input_scale 'log': a state of {self.state_dim} is not the paper "
-                             f"state of {n} nodes and {self.n_agents} agents")
-        return LogScale(*state_log_columns(n, n, self.n_agents, self.k_pull,
-                                           LOG_UNITS[self.input_scale]))
-
-    def make_actor(self) -> nn.Module:
-        return make_actor(self.method, self.obs_dim, self.decisions_per_step, self.n_dest,
-                          self.hidden, self.activation, self.latent_dim, self.diffusion_steps,
-                          self.slots(), self.dest(), self.task_columns(), self.actor_scale())
-
-
 # --- the formulas of HAPPO, kept short on purpose ---------------------------------------------
-def agent_ratio(slot_logp: Tensor, old_slot_logp: Tensor, active: Tensor,
-                aggregation: str) -> Tensor:
-    """This agent's new/old probability ratio per sample from its per-slot log-probs (n, K).
-    'prod': of the joint action (exp of the summed log-ratio over active slots; HARL's default
-    action_aggregation); 'mean': the mean of the active slots' ratios (HARL's other option)."""
-    d = (slot_logp - old_slot_logp) * active
-    if aggregation == "prod":
-        return torch.exp(d.sum(-1))
-    return (torch.exp(d) * active).sum(-1) / active.sum(-1)
+def agent_ratio(logp: Tensor, old_logp: Tensor, active: Tensor) -> Tensor:
+    """This agent's new/old probability ratio per sample from its log-probs (n, 1) of the task
+    it decided (`active` 1: every sample of an AgentBatch decided one)."""
+    return torch.exp(((logp - old_logp) * active).sum(-1))
 
 
 def happo_actor_loss(ratio: Tensor, adv: Tensor, factor: Tensor, clip: float) -> Tensor:
@@ -167,12 +72,12 @@ def minibatches(n: int, size: int, rng: np.random.Generator) -> tuple[Tensor, li
 
 @dataclass
 class AgentBatch:
-    """One agent's samples where it had at least one active task slot."""
+    """One agent's samples where it decided a task."""
     idx: Tensor        # (n,) positions in the flattened (T * E) batch
     obs: Tensor        # (n, obs_dim)
-    allowed: Tensor    # (n, n_dest, k_pull) bool
-    active: Tensor     # (n, k_pull) float
-    actions: Tensor    # (n, k_pull)
+    allowed: Tensor    # (n, n_dest, 1) bool
+    active: Tensor     # (n, 1) float
+    actions: Tensor    # (n, 1)
     noise: Tensor      # (n, noise_dim)
 
     @classmethod
@@ -198,8 +103,7 @@ class HAPPO:
         self.actors = nn.ModuleList(s.make_actor() for _ in range(s.n_agents)
                                     ).to(self.device)       # one actor per agent: no sharing
         self.critic = VCritic(s.state_dim, s.hidden, s.activation,
-                              s.n_agents if cfg.credit == "agent" else None,
-                              s.critic_scale()).to(self.device)
+                              s.n_agents if cfg.credit == "agent" else None).to(self.device)
         self.value_norm = ValueNorm().to(self.device) if cfg.value_norm else None
         self.actor_flat = [FlatParams(a) for a in self.actors]
         self.critic_flat = FlatParams(self.critic)
@@ -217,17 +121,11 @@ class HAPPO:
         return self.actors[0].noise_dim
 
     # --- acting ------------------------------------------------------------------------------
-    def act(self, obs: Tensor, allowed: Tensor, generator: torch.Generator | None,
-            deterministic: bool = False) -> tuple[Tensor, Tensor]:
-        return act_all(self.acting().stacked, obs, allowed, generator, deterministic,
-                       latent_share=self.sizes.latent_share)
-
     def acting(self) -> Acting:
         """The actors' weights for acting, as they are now (a new snapshot after an update;
         `fast_acting` False: the torch reference path)."""
         if self._acting is None:
-            self._acting = Acting(self.actors, fast=self.fast_acting,
-                                  latent_share=self.sizes.latent_share)
+            self._acting = Acting(self.actors, fast=self.fast_acting)
         return self._acting
 
     @torch.no_grad()
@@ -236,7 +134,7 @@ class HAPPO:
 
     @torch.no_grad()
     def evaluate(self, agent: int, b: AgentBatch) -> tuple[Tensor, Tensor | None]:
-        """Per-slot log-probs (n, K) of the agent's actions, and the diffusion latent z_0, in
+        """Log-probs (n, 1) of the agent's actions, and the diffusion latent z_0, in
         chunks of EVAL_CHUNK samples: the whole batch's intermediates (n x hidden floats each,
         megabytes) leave the cache, and 1,024 at a time took 0.56x as long (6.5k samples of
         D-HAPPO on B). A sample's values do not depend on the chunk it is in."""
@@ -255,20 +153,18 @@ class HAPPO:
         cfg = self.cfg
         values = self.value_norm.denormalize(ro.values) if self.value_norm else ro.values
         # discount per step: gamma from a slot's last decision to the next slot, substep_gamma
-        # between the decisions of one slot (decision task; every step ends a slot otherwise)
+        # between the decisions of one slot
         gamma = torch.where(ro.slot_end, cfg.gamma, cfg.substep_gamma).to(values.dtype)
         adv, returns = gae(ro.rewards, values, ro.dones, gamma, cfg.gae_lambda)
         return adv, returns, values
 
     def update(self, ro: Rollout, rng: np.random.Generator, generator: torch.Generator) -> dict:
-        cfg = self.cfg
         self._acting = None                              # the weights change below
         ro = ro.to(self.device)
         adv, returns, values = self.advantages(ro)
         n = ro.dones.numel()                             # samples: (step, env) pairs
         adv = adv.reshape(n, -1)                         # one column, or one per agent
         factor = torch.ones(n, device=self.device)
-        agg = cfg.action_aggregation
         info = {"policy_loss": [], "entropy": [], "diffusion_loss": [], "first_ratio_dev": []}
         for agent in map(int, rng.permutation(self.sizes.n_agents)):  # fresh order every update
             b = AgentBatch.of(ro, agent)
@@ -282,7 +178,7 @@ class HAPPO:
             self._train_actor(agent, b, a, factor[b.idx], old_logp, old_latent, rng,
                               generator, info)
             new_logp, _ = self.evaluate(agent, b)
-            factor = next_factor(factor, b.idx, agent_ratio(new_logp, old_logp, b.active, agg))
+            factor = next_factor(factor, b.idx, agent_ratio(new_logp, old_logp, b.active))
         info["value_ev"] = [explained_variance(values[:-1], returns)]
         per_sample = (n, -1) if ro.per_agent else (n,)     # the critic's output shape
         info["value_loss"] = self._train_critic(ro.state.reshape(n, -1),
@@ -310,9 +206,9 @@ class HAPPO:
                 obs, noise, allow, actions, active, old, a, m, z0 = (x[part] for x in shuffled)
                 out = actor(obs, noise)
                 slot_logp, slot_ent = slot_log_prob_and_entropy(out.logits, allow, actions)
-                ratio = agent_ratio(slot_logp, old, active, cfg.action_aggregation)
+                ratio = agent_ratio(slot_logp, old, active)
                 policy_loss = happo_actor_loss(ratio, a, m, cfg.clip)
-                ent = (slot_ent * active).sum(-1)     # entropy of the agent's joint action
+                ent = (slot_ent * active).sum(-1)     # entropy of the decision's distribution
                 if epoch == 0 and k == 0:     # same weights, same noise: must be exactly 1
                     info["first_ratio_dev"].append((ratio - 1).abs().max().item())
                 ent = ent.mean()

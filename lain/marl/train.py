@@ -30,11 +30,10 @@ from lain import deps
 from lain.atomic import write_csv
 from lain.config import Params, Scenario, learner_params
 from lain.decisions import decision_dims
-from lain.marl.acting import decide_tasks
-from lain.marl.buffer import Rollout
+from lain.marl.acting import decide_tasks, policy_actions
+from lain.marl.rollout import Rollout, SlotRecord, credited_rewards
 from lain.marl.checkpoint import CheckpointError, read_checkpoint, save_checkpoint
 from lain.marl.happo import HAPPO, Sizes
-from lain.marl.policy import policy_actions
 
 __all__ = ["METHODS", "Runner", "TrainResult", "train", "train_seeds", "resolve_device",
            "CURVE_METRICS", "VALIDATION_PREFIX", "TRAINING_CODE", "code_fingerprint", "FOREIGN"]
@@ -163,17 +162,10 @@ class Runner:
         self.make_env = make_env or default_env_factory(params, seed, self.scenarios)
         self._env = self.make_env(0)
         e = self._env
-        obs_dim, state_dim = e.obs_dim, e.state_dim
-        if cfg.decision == "task":
-            obs_dim, state_dim = decision_dims(e, cfg.observation)
+        obs_dim, state_dim = decision_dims(e, cfg.observation)
         self.sizes = Sizes(method, e.n_agents, obs_dim, state_dim, e.k_pull, e.n_dest,
                            cfg.hidden, cfg.activation, cfg.latent_dim, cfg.diffusion_steps,
-                           cfg.actor_head, getattr(e, "n_areas", 0),   # only the shared
-                           cfg.decision,                               # head needs n_areas
-                           cfg.observation if cfg.decision == "task" else "derived",
-                           cfg.input_scale,
-                           cfg.dest_inputs if cfg.decision == "task" else "row",   # DestHead's
-                           cfg.latent_share)
+                           cfg.observation)
         # Network initialisation from the run's seed, without touching the process's RNG: every
         # later draw uses the run's own generators below, so nothing global is read or changed.
         with torch.random.fork_rng(devices=[]):
@@ -200,73 +192,32 @@ class Runner:
         return env
 
     def collect(self) -> tuple[Rollout, pd.DataFrame]:
-        """One episode of every env under the current policies."""
-        if self.cfg.decision == "task":
-            return self._collect_tasks()
-        t0, c0 = time.perf_counter(), time.process_time()
-        env = self._env_for(self.update_idx)
-        s = self.sizes
-        T, E = self.params.scenario.slots, self.cfg.n_envs
-        ro = Rollout.empty(T, E, s.n_agents, s.obs_dim, s.state_dim, s.k_pull, s.n_dest,
-                           self.algo.noise_dim, per_agent=self.cfg.credit == "agent")
-        env_s = 0.0
-        step = env.reset()
-        for t in range(T):
-            ro.put_obs(t, step)
-            ro.values[t] = self.algo.values(ro.state[t]).cpu()
-            actions, noise = self.algo.act(ro.obs[t], ro.allowed[t], self.gen)
-            ro.put_action(t, actions.cpu(), noise.cpu())
-            t1 = time.perf_counter()
-            step = env.step(ro.actions[t].numpy())
-            env_s += time.perf_counter() - t1
-            ro.put_outcome(t, step)
-        ro.values[T] = self.algo.values(torch.from_numpy(np.asarray(step.state, np.float32))).cpu()
-        metrics = env.metrics()
-        self.timing["env_s"] += env_s
-        self.timing["decisions"] += float(ro.active.sum())
-        self.timing["rollout_s"] += time.perf_counter() - t0
-        self.timing["rollout_cpu_s"] += time.process_time() - c0
-        return ro, metrics
-
-    def _collect_tasks(self) -> tuple[Rollout, pd.DataFrame]:
-        """One episode of every env, each slot's tasks decided in sub-steps (lain.decisions,
-        the compiled fast path lain.marl.fast): one rollout step per sub-step, rewarded with
-        the reward of the task each agent decided (Eq. 38, per task; known once the env has
-        admitted the slot): each agent's own (training.credit 'agent'; 0 where it decided
-        none) or their mean over the agents (team)."""
+        """One episode of every env under the current policies, each slot's tasks decided in
+        sub-steps (lain.marl.acting, lain.decisions): one rollout step per sub-step, each
+        decision credited with the reward of its task (lain.marl.rollout.credited_rewards;
+        known once the env has admitted the slot)."""
         t0, c0 = time.perf_counter(), time.process_time()
         clock = time.perf_counter
         env = self._env_for(self.update_idx)
         T, E = self.params.scenario.slots, self.cfg.n_envs
         acting, observation = self.algo.acting(), self.cfg.observation
         per_agent = self.cfg.credit == "agent"
-        slots: list[dict] = []
+        slots: list[SlotRecord] = []
+        rewards, dones = [], []
         env_s = 0.0
         env.reset()
         for t in range(T):
-            out = decide_tasks(acting, observation, env, self.gen, deterministic=False)
+            record = decide_tasks(acting, observation, env, self.gen, deterministic=False)
             t1 = clock()
-            step = env.step(out["slot"])
+            step = env.step(record.slot)
             env_s += clock() - t1
-            J = out["actions"].shape[0]
-            own = step.task_reward[:, :, :J]                                       # (E, U, J)
-            out["rewards"] = own.transpose(2, 0, 1) if per_agent else own.mean(axis=1).T
-            out["dones"] = np.zeros((J, E), bool)
-            out["dones"][-1] = step.done
-            out["slot_end"] = np.arange(J) == J - 1
-            slots.append(out)
-        cat = {k: torch.from_numpy(np.concatenate([o[k] for o in slots]))
-               for k in ("obs", "state", "allowed", "active", "actions", "noise", "rewards",
-                         "dones", "slot_end")}
-        # V of every sub-step in one pass (the critic does not act); the episode has ended
-        # (every env at once), so the bootstrap row is never used
-        v = self.algo.values(cat["state"].flatten(0, 1)).cpu()
-        v = v.view(-1, E, *v.shape[1:])                  # (J_total, E[, U])
-        values = torch.cat([v, torch.zeros(1, *v.shape[1:])])
-        ro = Rollout(obs=cat["obs"], state=cat["state"], allowed=cat["allowed"][..., None],
-                     active=cat["active"][..., None], actions=cat["actions"][..., None],
-                     noise=cat["noise"], values=values, rewards=cat["rewards"],
-                     dones=cat["dones"], slot_end=cat["slot_end"])
+            slots.append(record)
+            rewards.append(credited_rewards(step.task_reward, record.actions.shape[0], per_agent))
+            dones.append(step.done)
+        # V of every sub-step in one pass (the critic does not act)
+        state = torch.from_numpy(np.concatenate([r.state for r in slots]))
+        v = self.algo.values(state.flatten(0, 1)).cpu()
+        ro = Rollout.of_slots(slots, rewards, dones, v.view(-1, E, *v.shape[1:]))
         rollout_s = time.perf_counter() - t0
         self.timing["env_s"] += env_s
         self.timing["decide_s"] += rollout_s - env_s       # the sub-step loop: obs, actors, admission

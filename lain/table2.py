@@ -1,10 +1,12 @@
-"""Tables generated from params and results (never typed by hand)."""
+"""Table II of the paper beside the values this run uses, generated from params (never typed
+by hand)."""
 from __future__ import annotations
 
 import numpy as np
 import pandas as pd
 
 from lain.config import Params, learner_params
+from lain.energy import airframe_hover_power_w
 
 
 def table2(params: Params) -> pd.DataFrame:
@@ -21,7 +23,7 @@ def table2(params: Params) -> pd.DataFrame:
         ("B", (10,), (sc.channel.bandwidth_hz / 1e6,), "MHz", "per receiving node"),
         ("H", (30,), (sc.uav_altitude_m,), "m", ""),
         ("v_max", (15,), (sc.flight.v_max,), "m/s", ""),
-        ("P_fly", (35,), (sc.hover_power_w,), "W", "hover power from Eq. 4"),
+        ("P_fly", (35,), (airframe_hover_power_w(sc.flight),), "W", "hover power from Eq. 4"),
         ("p_stop", (10,), (sc.flight.p_stop_w,), "W", ""),
         ("p_max", (60,), (sc.flight.p_max_w,), "W", ""),
         ("d", (0.5, 1.0), d_range, "Mbit", "uniform"),

@@ -5,7 +5,7 @@ project's machine B, against 0.31 ms for 2 sigmoid(2x) - 1 and 0.09 ms for the r
 approximation below compiled by numba (it was a quarter of D-HAPPO's update). So the actors
 and the critic use `Tanh`: that approximation on float32 CPU tensors, torch's tanh on other
 devices and dtypes, and tanh's own derivative 1 - y^2 backward. The acting fast path
-(lain.marl.fast) applies `tanh_in_place` (and `tanh_scalar` inside sigmoid and SELU):
+(lain.marl.speed.compiled_acting) applies `tanh_in_place` (and `tanh_scalar` inside sigmoid and SELU):
 training and acting compute the same tanh.
 """
 from __future__ import annotations

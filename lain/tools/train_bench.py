@@ -1,13 +1,13 @@
-"""Training throughput: `python -m lain.marl.bench [--json]` (and `python -m lain.bench train`).
+"""Training throughput: `python -m lain.tools.train_bench [--json]` (and `python -m lain.bench train`).
 
 One env-step = one slot of one episode, all agents; a decision = one task's destination (an
 active task slot). For each method, one warm-up update, then timed updates at the pipeline's
-settings (params.yaml: decision, observation, n_envs, minibatch_size, ppo_epochs, ...) with 6
+settings (params.yaml: observation, n_envs, minibatch_size, ppo_epochs, ...) with 6
 UAVs, hidden 128, latent 32, K = 5. Reported: env-steps/s and decisions/s of the whole loop
 (wall clock), the time per update split into rollout (the simulator's step; the sub-step loop:
 observations, actors, draws and admissions) and update, and env-steps per second of this
 process's CPU time, which other work on a shared machine disturbs less. `rows` are the fast
-path (lain.marl.fast, what training runs); with `reference=True` the same updates are also
+path (lain.marl.speed.compiled_acting, what training runs); with `reference=True` the same updates are also
 timed on the reference path (the torch actors and lain.decisions' numpy SlotDecisions, what
 the fast path is tested against), alternating with the fast ones, in `reference_rows`, and
 `speedup` gives fast / reference per method. The speed that counts is time to quality
@@ -70,7 +70,7 @@ def bench_train(json: bool = False, methods: tuple[str, ...] = METHODS, updates:
     params = with_overrides(params, {**BENCH_SIZES, **(overrides or {})})
     cfg = params.training
     torch.set_num_threads(cfg.torch_threads)
-    settings = (f"decision {cfg.decision}, observation {cfg.observation}, "
+    settings = (f"per-task decisions, observation {cfg.observation}, "
                 f"{params.scenario.n_uavs} UAVs, k_pull {params.scenario.k_pull}, n_envs "
                 f"{cfg.n_envs} x {params.scenario.slots} slots per update, minibatch "
                 f"{cfg.minibatch_size}, {cfg.ppo_epochs} epochs, hidden {cfg.hidden}, latent "
@@ -118,7 +118,7 @@ def table(result: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> None:
-    ap = argparse.ArgumentParser(prog="python -m lain.marl.bench", description=__doc__)
+    ap = argparse.ArgumentParser(prog="python -m lain.tools.train_bench", description=__doc__)
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     ap.add_argument("--updates", type=int, default=2, help="timed updates per method")
     ap.add_argument("--method", choices=METHODS, action="append", help="default: both")

@@ -1,4 +1,4 @@
-"""Training settings compared on the validation episodes: `python -m lain.marl.study A.json B.json ...`.
+"""Training settings compared on the validation episodes: `python -m lain.tools.study A.json B.json ...`.
 
 Each file is the `--json` output of one `python -m lain.bench learn` run (one setting, the same
 seeds, the same validation episodes). Per setting: the validation completion at a few env-step
@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lain.plots import mean_ci
+from lain.stats import mean_ci
 
 __all__ = ["completion_at", "compare", "main"]
 
@@ -102,7 +102,7 @@ def table(rows: list[dict], marks: tuple[int, ...] = MARKS) -> str:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m lain.marl.study", description=__doc__,
+    ap = argparse.ArgumentParser(prog="python -m lain.tools.study", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("files", nargs="+", type=Path,
                     help="`python -m lain.bench learn --json` outputs; the first is the baseline")

@@ -1,4 +1,4 @@
-"""What D-HAPPO's latent does to its decisions: `python -m lain.marl.latent OUT_DIR [key=value ...]`.
+"""What D-HAPPO's latent does to its decisions: `python -m lain.tools.latent OUT_DIR [key=value ...]`.
 
 A D-HAPPO decision draws z_K ~ N(0, I), denoises it with the observation and decodes a
 categorical over the destinations, so its policy for one decision is the mixture over z of
@@ -96,13 +96,9 @@ class DecisionRecorder:
     offloader does (the same call, the same draws: the evaluate stages' play with its
     defaults) and keeps, per agent, the observation and the allowed destinations of every
     decision it makes (a UAV's active sub-steps), for `measures`. Each decision's own
-    distribution is measured, so how play draws the latent (z = 0, or drawn and shared between
-    decisions) does not enter the measure, only which decisions are made."""
+    distribution is measured, so how play draws the latent (z = 0, or drawn) does not enter the measure, only which decisions are made."""
 
     def __init__(self, offloader):
-        if offloader.sizes.decision != "task":
-            raise ValueError("DecisionRecorder: a policy of per-task decisions (training."
-                             f"decision: task), got decision {offloader.sizes.decision!r}")
         self.offloader = offloader
         n = offloader.sizes.n_agents
         self.obs: list[list] = [[] for _ in range(n)]
@@ -116,10 +112,10 @@ class DecisionRecorder:
         out = decide_tasks(o.acting, o.sizes.observation, env, o.generator, o.deterministic,
                            o.sample_latent)
         for u in range(o.sizes.n_agents):
-            active = out["active"][:, :, u]                                   # (J, E)
-            self.obs[u].append(out["obs"][:, :, u][active])
-            self.allowed[u].append(out["allowed"][:, :, u][active])
-        return out["slot"]
+            active = out.active[:, :, u]                                      # (J, E)
+            self.obs[u].append(out.obs[:, :, u][active])
+            self.allowed[u].append(out.allowed[:, :, u][active])
+        return out.slot
 
     def decisions(self) -> list[tuple[int, Tensor, Tensor]]:
         """(agent, obs (n, obs_dim), allowed (n, D)) of every agent that made decisions."""
@@ -164,7 +160,7 @@ def measure_checkpoint(params, out_dir: str | Path, seed: int = 0, draws: int = 
 
 def main(argv=None) -> int:
     from lain.config import ConfigError, load_params, parse_overrides
-    ap = argparse.ArgumentParser(prog="python -m lain.marl.latent", description=__doc__,
+    ap = argparse.ArgumentParser(prog="python -m lain.tools.latent", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("out_dir", type=Path, help="where D-HAPPO is trained (or resumed)")
     ap.add_argument("--seed", type=int, default=0)

@@ -1,4 +1,4 @@
-"""The rollout's fast path: one slot's per-task decisions in one compiled call (numba).
+"""A slot's per-task decisions in one compiled call (numba): the learners' acting.
 
 A slot is decided in ~30 sub-steps (lain.decisions), each a few tiny decisions: the sub-step's
 observation, every agent's actor on it, a draw, and the admission of the choices. In numpy and
@@ -6,14 +6,13 @@ torch a sub-step costs ~100 calls of a few microseconds each, per-call overhead 
 arithmetic (one decision of HAPPO's actor is ~40k multiply-adds). `decide_slot_fast` runs the
 whole slot as one compiled loop over sub-steps: the cost left is the arithmetic.
 
-It computes what the reference path computes (lain.decisions.SlotDecisions, the torch actors
-batched by lain.marl.actors.StackedActors, lain.marl.actors.sample_actions), formula for
-formula, from the same per-slot draws (`slot_draws`): the observation and the critic's state bit
-for bit (the same float64 expressions rounded to float32 once), the actors' logits up to float32
+It computes what the reference path computes (lain.decisions.SlotDecisions and each agent's
+torch actor, lain.marl.acting), formula for formula, from the same per-slot draws
+(`slot_draws`): the observation and the critic's state bit for bit (lain.decision_kernels:
+the same float64 expressions rounded to float32 once), the actors' logits up to float32
 rounding (another summation order), so the actions agree except where a draw falls within
-rounding of a category boundary. tests/test_fast.py checks both.
-
-Only the per-task decision with a DestHead actor (training.decision: task) has a fast path.
+rounding of a category boundary. tests/test_fast.py checks both. The actors' weights come as
+each actor lays them out (`arrays()` of lain.marl.actors), stacked over agents.
 """
 from __future__ import annotations
 
@@ -23,10 +22,10 @@ import numpy as np
 import torch
 from numba import njit
 
-from lain.decision_kernels import EXACT, admit, observe, scalars, state_paper
+from lain.decision_kernels import EXACT, N_FEATURES, admit, observe, scalars, state_paper
 from lain.decisions import CLIP, OBSERVATIONS, SlotDecisions, layout_of, paper_state_layout
-from lain.marl.actors import ACTIVATIONS, LOGIT_BOUND, DiffusionActor, LogScale, draw_latents
-from lain.marl.tanh import tanh_in_place, tanh_scalar as _tanh   # the torch actors' own
+from lain.marl.actors import ACTIVATIONS, LOGIT_BOUND, DiffusionActor, draw_latents
+from lain.marl.speed.tanh import tanh_in_place, tanh_scalar as _tanh   # the torch actors' own
 
 __all__ = ["PackedActors", "pack_actors", "slot_draws", "decide_slot_fast"]
 
@@ -34,11 +33,11 @@ ACT_CODE = {name: i for i, name in enumerate(ACTIVATIONS)}   # tanh relu sigmoid
 
 
 class PackedActors(NamedTuple):
-    """Every agent's actor as float32 numpy arrays stacked over agents (leading axis U); a
-    Linear's weight is stored transposed (in, out), and the layers with `hidden` inputs
-    (`*_t`) also as torch keeps it (out, in), for four rows at a time (_matmul). The MLP
-    actor leaves the diffusion arrays empty. A snapshot: pack again after the weights
-    change."""
+    """Every agent's actor as float32 numpy arrays stacked over agents (leading axis U): the
+    keys of `arrays()` (lain.marl.actors; a Linear's weight transposed (in, out), the layers
+    with `hidden` inputs (`*_t`) also as torch keeps it (out, in), for four rows at a time,
+    _matmul). The MLP actor leaves the diffusion arrays empty. A snapshot: pack again after
+    the weights change."""
     act: int
     diffusion: bool
     ln0_w: np.ndarray; ln0_b: np.ndarray              # body / encoder phi: LayerNorm(obs)  # noqa: E702
@@ -55,92 +54,46 @@ class PackedActors(NamedTuple):
     o_w: np.ndarray; o_b: np.ndarray                  # (U, W), (U,) -> one logit
     w2_t: np.ndarray; d_cond_t: np.ndarray; d_h_t: np.ndarray                              # noqa: E702
     d_out_t: np.ndarray; h_w_t: np.ndarray                                                 # noqa: E702
-    in_cols: np.ndarray; in_units: np.ndarray         # LogScale: columns read as ln(1 + x / unit)
-    in_gains: np.ndarray                              # ... times 1 / ln(1 + 1 / unit)
     task_cols: np.ndarray                             # DestHead: the task's columns after each row
 
 
-def _t(x: torch.Tensor) -> np.ndarray:
-    return np.array(x.detach().cpu().numpy(), dtype=np.float32, order="C")   # 0-d stays 0-d
+# The diffusion arrays' dimensions (agents axis included), empty for the MLP actor.
+_DIFFUSION = {"d_cond": 3, "time_h": 3, "d_z": 3, "d_h": 3, "d_hb": 2, "d_out": 3, "d_outb": 2,
+              "dec_w": 3, "dec_b": 2, "d_cond_t": 3, "d_h_t": 3, "d_out_t": 3}
 
 
-def _stack(actors, get) -> np.ndarray:
-    return np.ascontiguousarray(np.stack([_t(get(a)) for a in actors]))
-
-
-@torch.no_grad()
 def pack_actors(actors) -> PackedActors:
-    """The actors (a ModuleList of MLPActor or DiffusionActor with a DestHead) as arrays."""
+    """The actors (a ModuleList of MLPActor or DiffusionActor) as arrays stacked over agents."""
     actors = list(actors)
     first = actors[0]
-    if not hasattr(first, "obs_head") or not hasattr(first.obs_head, "dest"):
-        raise ValueError("pack_actors: the fast path needs actors with a DestHead "
-                         "(training.decision: task)")
+    per_agent = [a.arrays() for a in actors]
+    stacked = {k: np.ascontiguousarray(np.stack([p[k] for p in per_agent]))
+               for k in per_agent[0] if k not in ("ddim_a", "ddim_b")}
     diffusion = isinstance(first, DiffusionActor)
-    body = (lambda a: a.encoder) if diffusion else (lambda a: a.body)
-    lin = lambda m: m.weight.t()                                            # noqa: E731
-    own = lambda m: m.weight                                                # noqa: E731
-    act = next(k for k, v in ACTIVATIONS.items() if isinstance(first.obs_head.act, v))
-    scale = first.inputs if isinstance(first.inputs, LogScale) else None
-    inputs = dict(
-        in_cols=np.zeros(0, np.int64) if scale is None else scale.cols.numpy().astype(np.int64),
-        in_units=np.zeros(0, np.float32) if scale is None else _t(scale.units),
-        in_gains=np.zeros(0, np.float32) if scale is None else _t(scale.gains),
-        task_cols=np.array(first.obs_head.task, np.int64))
-    empty3, empty2, empty1 = (np.zeros((len(actors),) + (0,) * n, np.float32) for n in (2, 1, 0))
     if diffusion:
-        dz_b = _stack(actors, lambda a: a.d_z.bias)
-        time_h = np.stack([_t(a.time_mlp(a.t_emb)) for a in actors]) + dz_b[:, None]
-        extra = dict(
-            d_cond=_stack(actors, lambda a: lin(a.d_cond)), time_h=np.ascontiguousarray(time_h),
-            d_z=_stack(actors, lambda a: lin(a.d_z)), d_h=_stack(actors, lambda a: lin(a.d_hidden)),
-            d_hb=_stack(actors, lambda a: a.d_hidden.bias),
-            d_out=_stack(actors, lambda a: lin(a.d_out)),
-            d_outb=_stack(actors, lambda a: a.d_out.bias),
-            ddim_a=np.array([a for a, _ in first.ddim], np.float32),
-            ddim_b=np.array([b for _, b in first.ddim], np.float32),
-            dec_w=_stack(actors, lambda a: lin(a.decoder[0])),
-            dec_b=_stack(actors, lambda a: a.decoder[0].bias),
-            d_cond_t=_stack(actors, lambda a: own(a.d_cond)),
-            d_h_t=_stack(actors, lambda a: own(a.d_hidden)),
-            d_out_t=_stack(actors, lambda a: own(a.d_out)))
+        steps = {k: per_agent[0][k] for k in ("ddim_a", "ddim_b")}   # the schedule's, shared
     else:
-        extra = dict(d_cond=empty3, time_h=empty3, d_z=empty3, d_h=empty3, d_hb=empty2,
-                     d_out=empty3, d_outb=empty2, ddim_a=np.zeros(0, np.float32),
-                     ddim_b=np.zeros(0, np.float32), dec_w=empty3, dec_b=empty2,
-                     d_cond_t=empty3, d_h_t=empty3, d_out_t=empty3)
-    return PackedActors(
-        act=ACT_CODE[act], diffusion=diffusion,
-        ln0_w=_stack(actors, lambda a: body(a)[0].weight),
-        ln0_b=_stack(actors, lambda a: body(a)[0].bias),
-        w1=_stack(actors, lambda a: lin(body(a)[1])), b1=_stack(actors, lambda a: body(a)[1].bias),
-        ln1_w=_stack(actors, lambda a: body(a)[3].weight),
-        ln1_b=_stack(actors, lambda a: body(a)[3].bias),
-        w2=_stack(actors, lambda a: lin(body(a)[4])), b2=_stack(actors, lambda a: body(a)[4].bias),
-        ln2_w=_stack(actors, lambda a: body(a)[6].weight),
-        ln2_b=_stack(actors, lambda a: body(a)[6].bias),
-        h_w=_stack(actors, lambda a: lin(a.obs_head.h_in)),
-        h_b=_stack(actors, lambda a: a.obs_head.h_in.bias),
-        f_w=_stack(actors, lambda a: lin(a.obs_head.f_in)),
-        o_w=_stack(actors, lambda a: a.obs_head.out.weight[0]),
-        o_b=_stack(actors, lambda a: a.obs_head.out.bias[0]),
-        w2_t=_stack(actors, lambda a: own(body(a)[4])),
-        h_w_t=_stack(actors, lambda a: own(a.obs_head.h_in)), **inputs, **extra)
+        U = len(actors)
+        stacked.update({k: np.zeros((U,) + (0,) * (n - 1), np.float32)
+                        for k, n in _DIFFUSION.items()})
+        steps = {k: np.zeros(0, np.float32) for k in ("ddim_a", "ddim_b")}
+    return PackedActors(act=ACT_CODE[first.activation], diffusion=diffusion, **stacked, **steps,
+                        task_cols=np.array(first.obs_head.task, np.int64))
 
 
 def slot_draws(generator: torch.Generator | None, n_substeps: int, n_envs: int, n_agents: int,
-               noise_dim: int, deterministic: bool, latent_share: str = "decision",
-               sample_latent: bool | None = None) -> tuple[np.ndarray, np.ndarray]:
+               noise_dim: int, deterministic: bool, sample_latent: bool | None = None
+               ) -> tuple[np.ndarray, np.ndarray]:
     """A slot's random numbers, drawn once at its start for every sub-step (the reference
-    path draws the same): the diffusion latents z_K ~ N(0, I) (J, E, U, noise_dim), shared as
-    `latent_share` says (lain.marl.actors.draw_latents), then one uniform per decision
-    (J, E, U) for inverse-CDF sampling. Deterministic: no uniforms (argmax), and z_K = 0 unless
-    `sample_latent` (default: not deterministic): the paper's inference, a drawn latent
-    decoded to its most probable destination."""
+    path draws the same): the diffusion latents z_K ~ N(0, I) (J, E, U, noise_dim,
+    lain.marl.actors.draw_latents), then one uniform per decision (J, E, U) for inverse-CDF
+    sampling. Deterministic: no uniforms (argmax), and z_K = 0 unless `sample_latent`
+    (default: not deterministic): the paper's inference, a drawn latent decoded to its most
+    probable destination."""
     shape = (n_substeps, n_envs, n_agents)
     sample_latent = not deterministic if sample_latent is None else sample_latent
     if noise_dim and sample_latent:
-        noise = draw_latents(generator, *shape, noise_dim, latent_share).numpy()
+        noise = draw_latents(generator, *shape, noise_dim).numpy()
     else:
         noise = np.zeros(shape + (noise_dim,), np.float32)
     if deterministic:
@@ -271,13 +224,14 @@ def _body(x, p, u, h1, h2):
 
 @njit(**EXACT)
 def _scratch(E, obs_dim, H, L, W, D, F):
-    """Work arrays for _logits, for up to E rows at once, allocated once per slot."""
+    """Work arrays for _logits, for up to E rows at once, allocated once per slot. The zeros
+    serve as the bias of bias-free layers H or W wide: as long as the wider."""
     f32 = np.float32
     return (np.empty((E, obs_dim), f32), np.empty((E, H), f32), np.empty((E, H), f32),
             np.empty((E, H), f32), np.empty((E, H), f32), np.empty((E, H), f32),
             np.empty((E, H), f32), np.empty((E, L), f32), np.empty((E, L), f32),
             np.empty((E, W), f32), np.empty((E * D, F), f32), np.empty((E * D, W), f32),
-            np.zeros(H, f32))
+            np.zeros(max(H, W), f32))
 
 
 @njit(**ACTOR)
@@ -287,16 +241,12 @@ def _logits(M, p, u, n_dest, n_feat, scratch, logits):
     DDIM chain and the decoder), then the DestHead on each destination's row."""
     xs, h1s, feats, conds, cts, hs, gs, zs, z0s, hhs, rows_, zds, zeros = scratch
     x, h1, feat = xs[:M], h1s[:M], feats[:M]
-    for r in range(M):                   # the input transform (LogScale), if any
-        for c in range(p.in_cols.size):
-            k = p.in_cols[c]
-            x[r, k] = np.log1p(x[r, k] / p.in_units[c]) * p.in_gains[c]
     T = p.task_cols.size
     for r in range(M):                   # the destinations' rows, before x is normalised
         for d in range(n_dest):
             row = rows_[r * n_dest + d]
             row[:n_feat] = x[r, d * n_feat:(d + 1) * n_feat]
-            for c in range(T):           # and the task's columns after each (dest_inputs)
+            for c in range(T):           # and the task's columns after each
                 row[n_feat + c] = x[r, p.task_cols[c]]
     _body(x, p, u, h1, feat)
     if p.diffusion:
@@ -371,7 +321,7 @@ def _slot(J, paper, active, bits, dl, node, remote, rate, hz, kappa, avail, work
     admit; writing what the rollout stores."""
     E, U, D = rate.shape
     obs_dim, N, K = obs.shape[3], work.shape[1], sc[6]
-    F = kind.shape[2] + (7 if not paper else 6)
+    F = N_FEATURES[1] if paper else N_FEATURES[0]
     scratch = _scratch(E, obs_dim, p.b1.shape[1], noise.shape[3], p.h_b.shape[1], D,
                        F + p.task_cols.size)
     xs, zs = scratch[0], scratch[7]
