@@ -1,4 +1,10 @@
-"""Per-task decisions within a slot (model.md §10): what a decision sees, and its admission.
+"""Per-task decisions within a slot (model.md §10): the admission rule, what a decision sees,
+and the slot's admission state: the numpy reference, whose compiled twin is
+lain.decision_kernels (held equal bit for bit by tests/test_admission.py and test_fast.py).
+
+The admission rule (`candidates`, `commit`; model.md §3) is the one the env, the sub-steps
+below, the rules and the coordinated greedy apply; the env's FIFO pass calls its compiled
+form, lain.decision_kernels.admit_task.
 
 The paper's action is "the offloading destination for the task currently assigned to UAV n":
 one decision per task. Here a slot's pulled tasks are decided in sub-steps, in the order every

@@ -102,17 +102,58 @@ def test_a_partly_pushed_remote_pulls_what_it_has_and_repro_reruns_only_the_rest
     assert _dvc(clone, "status").stdout.strip() == "Data and pipelines are up to date."
 
 
+# Loaded by the first run's processes (PYTHONPATH): once lain.marl.train is imported, a run that
+# has saved its checkpoint of update HELD waits there until it is stopped. The interrupt then
+# lands at that update, however loaded the machine: a run is never finished by the time the
+# signal arrives, and the test waits on no clock.
+_HOLD = """
+import os, sys, time
+import importlib.util
+
+HELD = int(os.environ["LAIN_TEST_HOLD_AFTER_UPDATE"])
+
+
+class HoldAfterUpdate:
+    def find_spec(self, name, path, target=None):
+        if name != "lain.marl.train":
+            return None
+        sys.meta_path.remove(self)
+        spec = importlib.util.find_spec(name)
+        run_module = spec.loader.exec_module
+
+        def exec_module(module):
+            run_module(module)
+            save = module.Runner.save
+
+            def save_then_hold(runner, path):
+                out = save(runner, path)
+                while runner.update_idx == HELD:
+                    time.sleep(0.5)
+                return out
+            module.Runner.save = save_then_hold
+        spec.loader.exec_module = exec_module
+        return spec
+
+
+sys.meta_path.insert(0, HoldAfterUpdate())
+"""
+
+
 @pytest.mark.xdist_group("train-stage")            # shares stage_reference with test_faults.py
 def test_interrupted_train_stage_resumes_from_its_checkpoint(tmp_path, stage_reference):
-    # STAGE_UPDATES updates: long enough that Ctrl-C lands mid-run (on SIGINT papermill shuts the
-    # kernel down, gracefully first: a run with only seconds left may finish meanwhile)
+    # The first run holds after update 2's checkpoint (_HOLD) until Ctrl-C stops it; the second
+    # runs as any `dvc repro` does.
     work = scratch_copy(tmp_path / "work", edit=longer_stage)
     assert STAGE in _dvc(work, "stage", "list").stdout
     n_updates = STAGE_UPDATES
+    hook = tmp_path / "hold"
+    hook.mkdir()
+    (hook / "sitecustomize.py").write_text(_HOLD)
+    held = {**_env(), "PYTHONPATH": str(hook), "LAIN_TEST_HOLD_AFTER_UPDATE": "2"}
 
     ckpt = work / "models" / "happo" / "default" / "0" / "checkpoint.pt"
     log = open(tmp_path / "first.log", "w")
-    first = subprocess.Popen([str(BIN / "dvc"), "repro", STAGE], cwd=work, env=_env(),
+    first = subprocess.Popen([str(BIN / "dvc"), "repro", STAGE], cwd=work, env=held,
                              stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
     deadline = time.monotonic() + 600
     while checkpoint_update(ckpt) < 2:
@@ -136,9 +177,7 @@ def test_interrupted_train_stage_resumes_from_its_checkpoint(tmp_path, stage_ref
             os.killpg(first.pid, signal.SIGKILL)
         log.close()
     stopped = checkpoint_update(ckpt)
-    time.sleep(3)
-    assert checkpoint_update(ckpt) == stopped, "training went on after dvc was interrupted"
-    assert 2 <= stopped < n_updates
+    assert stopped == 2 < n_updates
 
     again = _dvc(work, "repro", STAGE)
     assert again.returncode == 0, again.stdout[-3000:] + again.stderr[-3000:]
