@@ -46,6 +46,9 @@ Trained elsewhere, played here: a policy trained on this env with parameter shar
 PPO through SuperSuit's vector env, PettingZoo's tutorial path) is an offloader of
 ``lain.evaluate`` through :class:`ModelOffloader`; :func:`vec_action_masks` gives MaskablePPO
 the masks of SuperSuit's vector env. docs/layout.md shows both.
+
+Per task instead of per slot: ``aec_env`` (lain.pz_aec) is the AECEnv with one turn per pulled
+task, in the sub-steps lain's own learners decide in.
 """
 from __future__ import annotations
 
@@ -61,7 +64,7 @@ from lain.config import Params, load_params, with_overrides
 from lain.env import BatchedEnv, Step
 
 __all__ = ["parallel_env", "IAGCNParallelEnv", "FlatMaskMultiDiscrete", "ModelOffloader",
-           "vec_action_masks"]
+           "vec_action_masks", "aec_env"]
 
 
 def parallel_env(params: Params | str | Path | None = None, seed: int = 0, stream: int = 0,
@@ -271,3 +274,6 @@ def vec_action_masks(venv):
             return list(masks[self._get_indices(indices)])
 
     return VecActionMasks(venv)
+
+
+from lain.pz_aec import aec_env  # noqa: E402  the per-task AEC env (lain.pz_aec imports nothing here)
