@@ -8,9 +8,9 @@ PROFILE ?= default
 # Stages run at once by `make repro`: the cores here (independent train stages are most of the
 # pipeline and each is single-threaded). JOBS=1 is plain `dvc repro`.
 JOBS ?= $(shell nproc 2>/dev/null || echo 1)
-# The Fig. 4 stages (several seeds each) are the longest: started first, they do not make the
-# last wave alone.
-REPRO := $(if $(filter 1,$(JOBS)),$(BIN)/dvc repro,$(BIN)/python -m lain.dispatch --jobs $(JOBS) --first 'train_fig4@*')
+# The Fig. 4 and budget-study stages (several seeds each; the budget study's runs 8x the default
+# budget) are the longest: started first, they do not make the last wave alone.
+REPRO := $(if $(filter 1,$(JOBS)),$(BIN)/dvc repro,$(BIN)/python -m lain.dispatch --jobs $(JOBS) --first 'train_fig4@*' --first 'train_budget@*')
 # The installer the venv is built with, installed first: it picks the same packages as the pip
 # that `python -m venv` brings (23.2 here; `pip freeze` identical), but resolves the lock's 200-odd
 # pins in less than half the time (47 s against 110 s on B), most of it spent matching wheel

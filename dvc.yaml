@@ -269,6 +269,55 @@ stages:
       - models/fig4/${item.variant}:
           persist: true
 
+  # The budget study: HAPPO and D-HAPPO, each with its shipped settings, on the default setting
+  # alone (as Fig. 4's default run), every seed in one stage, one run trained to the largest
+  # factor of experiments.budget_study times training.total_env_steps, its checkpoint kept at
+  # every factor (checkpoint_<update>.pt; runs/resolved/budget.json). D-HAPPO's 1x is the Fig. 4
+  # default run's weights (tests/test_budget.py) but is trained again here: the stage then
+  # waits for no other and starts with the first wave, at 1/8 of its cost (docs/budgets.md).
+  train_budget:
+    matrix:
+      method: [happo, dhappo]
+    cmd: >-
+      papermill notebooks/train.ipynb runs/train/budget-${item.method}.ipynb -k python3
+      --engine lain --cwd . --log-level ERROR -p profile ${profile} -p method ${item.method}
+      -p budget True -p every_seed True -p progress False -p foreign restart
+      -p out_dir models/budget/${item.method}
+    deps:
+      - runs/resolved/budget.json
+      - notebooks/train.ipynb
+      - lain/__init__.py
+      - lain/assigners.py
+      - lain/atomic.py
+      - lain/auction.py
+      - lain/channel.py
+      - lain/config.py
+      - lain/decision_kernels.py
+      - lain/decisions.py
+      - lain/deps.py
+      - lain/energy.py
+      - lain/env.py
+      - lain/experiments.py
+      - lain/marl/__init__.py
+      - lain/marl/acting.py
+      - lain/marl/actors.py
+      - lain/marl/checkpoint.py
+      - lain/marl/critic.py
+      - lain/marl/happo.py
+      - lain/marl/rollout.py
+      - lain/marl/speed/__init__.py
+      - lain/marl/speed/compiled_acting.py
+      - lain/marl/speed/flat.py
+      - lain/marl/speed/tanh.py
+      - lain/marl/train.py
+      - lain/outcomes.py
+      - lain/theme.py
+      - lain/world.py
+    outs:
+      - runs/train/budget-${item.method}.ipynb
+      - models/budget/${item.method}:
+          persist: true
+
   # The learners on the derived per-task features (training.observation: derived; model.md
   # §10), the default policy as the train stage trains it: a row of the learners table.
   train_derived:
@@ -420,6 +469,56 @@ stages:
     outs:
       - runs/evaluate_fig4.ipynb
       - results/fig4.csv
+
+  # The budget study's kept checkpoints (every factor, every seed) on the default setting's test
+  # episodes, beside obs-rule and the cap-blind rule: figures/budget and two claims rows.
+  evaluate_budget:
+    cmd: >-
+      papermill notebooks/evaluate_runs.ipynb runs/evaluate_budget.ipynb -k python3 --engine lain
+      --cwd . --log-level ERROR -p profile ${profile} -p runs budget -p require_checkpoints True
+      -p out results/budget.csv
+    deps:
+      - runs/resolved/budget.json
+      - runs/resolved/sections/baselines.json
+      - runs/resolved/sections/evaluation.json
+      - notebooks/evaluate_runs.ipynb
+      - lain/__init__.py
+      - lain/assigners.py
+      - lain/atomic.py
+      - lain/auction.py
+      - lain/baselines.py
+      - lain/bounds.py
+      - lain/channel.py
+      - lain/config.py
+      - lain/decision_kernels.py
+      - lain/decisions.py
+      - lain/deps.py
+      - lain/energy.py
+      - lain/env.py
+      - lain/evaluate.py
+      - lain/evaluate_runs.py
+      - lain/experiments.py
+      - lain/marl/__init__.py
+      - lain/marl/acting.py
+      - lain/marl/actors.py
+      - lain/marl/checkpoint.py
+      - lain/marl/critic.py
+      - lain/marl/happo.py
+      - lain/marl/rollout.py
+      - lain/marl/speed/__init__.py
+      - lain/marl/speed/compiled_acting.py
+      - lain/marl/speed/flat.py
+      - lain/marl/speed/tanh.py
+      - lain/marl/train.py
+      - lain/method_info.py
+      - lain/methods.py
+      - lain/obs_rule.py
+      - lain/outcomes.py
+      - lain/world.py
+      - models/budget
+    outs:
+      - runs/evaluate_budget.ipynb
+      - results/budget.csv
 
   # The learners on the derived per-task features at the default setting, on its test
   # episodes: rows of the learners table beside the default (paper-observation) learners.
@@ -608,6 +707,32 @@ stages:
       - figures/fig4.png:
           cache: false
 
+  budget:
+    cmd: >-
+      papermill notebooks/budget.ipynb runs/budget.ipynb -k python3 --engine lain --cwd .
+      --log-level ERROR -p profile ${profile} -p results_dir results -p out_dir figures
+    deps:
+      - runs/resolved/budget.json
+      - notebooks/budget.ipynb
+      - lain/__init__.py
+      - lain/atomic.py
+      - lain/config.py
+      - lain/experiments.py
+      - lain/method_info.py
+      - lain/outcomes.py
+      - lain/plots.py
+      - lain/results.py
+      - lain/stats.py
+      - lain/theme.py
+      - results/budget.csv
+      - models/budget
+    outs:
+      - runs/budget.ipynb
+      - figures/budget.pdf:
+          cache: false
+      - figures/budget.png:
+          cache: false
+
   fig:
     foreach: [fig5, fig6, fig7]
     do:
@@ -670,6 +795,7 @@ stages:
       - results/derived.csv
       - results/shifted.csv
       - results/diversity.csv
+      - results/budget.csv
       - models/happo
       - models/dhappo
       - models/fig4

@@ -229,6 +229,13 @@ experiments:                  # what the pipeline trains (lain/experiments.py)
                               # sees fewer decisions per update and the validation curves still rise at
                               # 10,500 (docs/learners.md, "Credit, sample use and budget"); ~+10% of the
                               # default pipeline's train time (docs/budgets.md)
+  budget_study:               # does a longer budget change the standing? HAPPO and D-HAPPO on the default
+                              # setting alone (as Fig. 4's default run), every seed, one run each trained to
+                              # the largest factor x training.total_env_steps, its checkpoint kept at every
+                              # factor (train_budget, evaluate_budget; figures/budget.png, two claims rows).
+                              # Costs ~8 x (50 s + 135 s) per seed of one core on the slower machine: ~75
+                              # core-minutes over 3 seeds (docs/budgets.md)
+    factors: [1, 2, 4, 8]
   fig4_variants: [act_relu, act_sigmoid, act_selu, act_leaky_relu, lr_1e-4, lr_5e-4, lr_5e-3,
                   hid_64, hid_256, hid_512, hid_1024, lat_8, lat_16, lat_64, lat_128]
   fig4:                       # Fig. 4: D-HAPPO on the default setting, one change each (model.md §11)
@@ -276,6 +283,7 @@ profiles:                     # dotted overrides; `make repro PROFILE=smoke` sel
     training.total_env_steps: 200    # one update per run (4 x 50): the pipeline and its outputs, not learning
     experiments.shared_env_steps: 200
     experiments.derived_env_steps: 200
+    experiments.budget_study.factors: [1, 2]   # two updates per run: the study's stages and outputs
     training.checkpoint_every_updates: 1
     training.eval_every_updates: 1
     sweeps.fig5.values: [2, 6]

@@ -431,3 +431,53 @@ def dhappo_claims(results: dict[str, pd.DataFrame], shifted: pd.DataFrame | None
     return [robustness_claim(results, shifted), stability_claim(groups),
             diversity_claim(diversity)]
 
+
+
+# --- the budget study (results/budget.csv) -----------------------------------------------------
+# "The default budget suffices": the largest budget's completion minus the default budget's, per
+# learner, paired by seed, within this many points (a fraction) either way.
+BUDGET_BAND = 0.005
+BUDGET_SUFFICES = "The default budget suffices: {learner} at {hi}x minus 1x"
+BUDGET_STANDING = "D-HAPPO above HAPPO at {hi}x the default budget"
+
+
+def _factor_rows(budget: pd.DataFrame | None, method: str, factor: int) -> pd.DataFrame:
+    if budget is None or "factor" not in budget:
+        return pd.DataFrame()
+    return budget[(budget.method == method) & (budget.factor == factor)]
+
+
+def budget_claims(budget: pd.DataFrame | None) -> list[Claim]:
+    """The budget study's rows, judged as every other row: per learner, completion at the
+    largest factor minus at 1x, paired by seed, confirmed within +-BUDGET_BAND (judge_within);
+    and D-HAPPO minus HAPPO at the largest factor, paired by seed, against 0 (ahead_of_each, as
+    the Figs. 5-7 rows). Missing input (no results/budget.csv, no second factor): not
+    comparable, the missing part named."""
+    c = "completion_ratio"
+    factors = sorted(budget.factor.dropna().unique()) if budget is not None and \
+        "factor" in budget else []
+    hi = int(factors[-1]) if factors else 8
+    band = f"within ±{PTS(BUDGET_BAND)}"
+    out = []
+    for m in ("happo", "dhappo"):
+        name = BUDGET_SUFFICES.format(learner=LABELS[m], hi=hi)
+        lo_rows, hi_rows = _factor_rows(budget, m, 1), _factor_rows(budget, m, hi)
+        if lo_rows.empty or hi_rows.empty or hi == 1:
+            out.append(missing_claim(name, band, f"{LABELS[m]}'s budget study at 1x and a "
+                                     "larger factor (results/budget.csv)"))
+            continue
+        iv = paired(hi_rows, lo_rows, c)
+        part = Part(f"{hi}x - 1x {band}",
+                    *judge_within(iv, -BUDGET_BAND, BUDGET_BAND, PTS))
+        out.append(judged_claim(name, band, f"{PTS.pm(iv, True)} ({PCT.pm(level(lo_rows, c))} "
+                                f"-> {PCT.pm(level(hi_rows, c))})", [part]))
+    name = BUDGET_STANDING.format(hi=hi)
+    at = pd.concat([_factor_rows(budget, m, hi) for m in ("happo", "dhappo")])
+    if method_rows(at, "dhappo").empty or method_rows(at, "happo").empty:
+        out.append(missing_claim(name, "D-HAPPO above HAPPO", f"the budget study at {hi}x "
+                                 "(results/budget.csv)"))
+        return out
+    part, ours = ahead_of_each(at.assign(x=float(hi)), float(hi), c, "dhappo", ("happo",), 0.0,
+                               False, "D-HAPPO - HAPPO > 0", f"at {hi}x")
+    out.append(judged_claim(name, "D-HAPPO above HAPPO", ours, [part]))
+    return out

@@ -288,6 +288,20 @@ class Variant(Strict):
     overrides: dict[str, Any]
 
 
+class BudgetStudy(Strict):
+    """The budget study (lain.experiments.budget_keep): HAPPO and D-HAPPO on the default setting
+    alone, one run per seed trained to the largest factor times training.total_env_steps, its
+    checkpoint kept at every factor's update count."""
+    factors: tuple[Annotated[int, Field(ge=1)], ...] = (1,)
+
+    @model_validator(mode="after")
+    def _increasing(self) -> "BudgetStudy":
+        f = self.factors
+        if not f or list(f) != sorted(set(f)):
+            raise ValueError(f"factors: distinct and increasing, got {list(f)}")
+        return self
+
+
 class Experiments(Strict):
     seeds: tuple[int, ...] = Field(min_length=1)       # training seeds per (method, setting)
     fig4: dict[str, Variant] = Field(default_factory=dict)
@@ -304,6 +318,7 @@ class Experiments(Strict):
     # (the only setting key that changes the observation and action sizes), trained over every
     # setting with that count (lain.experiments.policy_settings)
     policy_per: Literal["setting", "uav_count"] = "setting"
+    budget_study: BudgetStudy = Field(default_factory=BudgetStudy)
 
     @model_validator(mode="after")
     def _variants_exist(self) -> "Experiments":

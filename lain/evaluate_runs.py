@@ -1,6 +1,6 @@
 """The evaluate stages' runs: trained checkpoints and the other methods played on the test
 episodes, written to results/ (notebooks/evaluate.ipynb: `evaluate_point`, one point of Figs.
-5-7; notebooks/evaluate_runs.ipynb: `evaluate_fig4`, `evaluate_derived`).
+5-7; notebooks/evaluate_runs.ipynb: `evaluate_fig4`, `evaluate_derived`, `evaluate_budget`).
 
 lain.results reads these files back, evaluating nothing, for the figures and the report; D-HAPPO's
 qualitative claims' runs are lain.claim_runs. The evaluation is imported inside the functions:
@@ -14,10 +14,11 @@ import numpy as np
 import pandas as pd
 
 from lain.config import Params
-from lain.experiments import MODELS, fig4_runs, policy_of, setting_value
+from lain.experiments import (BUDGET_METHODS, MODELS, budget_keep, fig4_runs, policy_of,
+                              setting_value)
 
-__all__ = ["evaluate_point", "evaluate_fig4", "DERIVED", "evaluate_derived", "HEURISTICS",
-           "heuristic_results"]
+__all__ = ["evaluate_point", "evaluate_fig4", "DERIVED", "evaluate_derived", "BUDGET_RULES",
+           "evaluate_budget", "HEURISTICS", "heuristic_results"]
 
 
 def evaluate_point(params: Params, sweep: str, setting: str, models_dir: str | Path = MODELS,
@@ -117,6 +118,42 @@ def evaluate_derived(params: Params, models_dir: str | Path = MODELS,
     if not frames:
         return pd.DataFrame(columns=["method", "train_seed", "env", "episode",
                                      "completion_ratio"])
+    return pd.concat(frames, ignore_index=True)
+
+
+# The rules the budget study's learners are drawn beside (lain.method_info): the best fixed rule on
+# the derived features and the same rule blind to the upload cap.
+BUDGET_RULES = ("obs-rule", "cap-blind-rule")
+
+
+def evaluate_budget(params: Params, models_dir: str | Path = MODELS,
+                    require_checkpoints: bool = True):
+    """The budget study (results/budget.csv): every kept checkpoint of every seed of HAPPO and
+    D-HAPPO (models/budget/<method>/<seed>/checkpoint_<update>.pt, lain.experiments.budget_keep)
+    on the default setting's test episodes, each row with its `train_seed`, `update`,
+    `env_steps` and `factor` (of the default budget); and BUDGET_RULES on the same episodes
+    (no train_seed, no env_steps)."""
+    from lain.evaluate import evaluate
+    from lain.marl.train import kept_checkpoint
+
+    ev = params.evaluation
+    factors = params.experiments.budget_study.factors
+    frames = []
+    for method in BUDGET_METHODS:
+        keep = budget_keep(params, method)
+        for seed in params.experiments.seeds:
+            folder = Path(models_dir) / "budget" / method / str(seed)
+            for factor, (update, steps) in zip(factors, keep.items()):
+                ckpt = kept_checkpoint(folder, update)
+                if not ckpt.exists():
+                    if require_checkpoints:
+                        raise FileNotFoundError(f"evaluate_budget: no checkpoint {ckpt}")
+                    continue
+                frames.append(evaluate(method, params, ev.episodes, ev.seed, checkpoint=ckpt)
+                              .assign(train_seed=seed, update=update, env_steps=steps,
+                                      factor=factor, setting="default"))
+    for rule in BUDGET_RULES:
+        frames.append(evaluate(rule, params, ev.episodes, ev.seed).assign(setting="default"))
     return pd.concat(frames, ignore_index=True)
 
 

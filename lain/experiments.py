@@ -15,12 +15,14 @@ the trained runs and reading them back (curves, results/) is lain.results.
 """
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import yaml
 
 from lain.atomic import write_text
-from lain.config import ConfigError, Params, Scenario, load_params, with_overrides
+from lain.config import (ConfigError, Params, Scenario, learner_params, load_params,
+                         with_overrides)
 
 MODELS = Path("models")
 # What learning curves are drawn and judged on: the reward of the deterministic policy on the
@@ -141,6 +143,36 @@ def variant_params(params: Params, variant: str) -> Params:
     if variant != FIG4_DEFAULT and variant not in fig4:
         raise ConfigError(f"variant: unknown {variant!r}; allowed: default, {', '.join(fig4)}")
     return with_overrides(params, {} if variant == FIG4_DEFAULT else fig4[variant].overrides)
+
+
+BUDGET_METHODS = ("happo", "dhappo")   # the budget study's learners (lain.marl.train.METHODS)
+
+
+def _steps_per_update(params: Params, method: str) -> int:
+    p = learner_params(params, method)
+    return p.training.n_envs * p.scenario.slots
+
+
+def budget_base_updates(params: Params, method: str) -> int:
+    """The updates of a run at the default budget (training.total_env_steps): the 1x of the
+    budget study."""
+    return math.ceil(params.training.total_env_steps / _steps_per_update(params, method))
+
+
+def budget_keep(params: Params, method: str) -> dict[int, int]:
+    """The budget study's kept checkpoints of `method`: {update: env_steps}, one per factor of
+    experiments.budget_study.factors (factor x the default budget's updates)."""
+    base, steps = budget_base_updates(params, method), _steps_per_update(params, method)
+    return {f * base: f * base * steps for f in params.experiments.budget_study.factors}
+
+
+def budget_params(params: Params, method: str) -> Params:
+    """Params of a budget study run: the Fig. 4 default run's (D-HAPPO's or HAPPO's shipped
+    settings on the default setting alone), trained to the largest factor's update count (a
+    whole number of updates, so that every kept update is one the run reaches)."""
+    last = max(budget_keep(params, method))
+    return with_overrides(variant_params(params, FIG4_DEFAULT),
+                          {"training.total_env_steps": last * _steps_per_update(params, method)})
 
 
 def policy_params(params: Params, policy: str) -> Params:

@@ -220,3 +220,46 @@ def curves_panel(ax, groups: dict[str, list[pd.DataFrame]], title: str) -> None:
            ylabel="episode reward (validation episodes)")
     if groups:
         ax.legend(fontsize=7)
+
+
+def budget_panels(results: pd.DataFrame | None, curves: dict[str, list[pd.DataFrame]],
+                  rules: tuple[str, ...]):
+    """The budget study (figures/budget): left, completion on the test episodes against the
+    env-steps trained (log axis), each learner's mean and 95% interval over its seeds' means,
+    the rules as horizontal lines; right, the runs' validation completion to the largest
+    budget, mean and 95% band over seeds. Empty panels where nothing was run."""
+    fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4))
+    c = "completion_ratio"
+    if results is not None and not results.empty:
+        for m in curves:
+            d = results[results.method == m]
+            if d.empty:
+                continue
+            steps = sorted(d.env_steps.unique())
+            stats = [mean_ci(unit_values(d[d.env_steps == s], c)) for s in steps]
+            colour, marker, label, _ = style(m)
+            left.errorbar(steps, [s[0] for s in stats], yerr=[s[1] for s in stats],
+                          color=colour, marker=marker, capsize=3, label=label)
+        for r in rules:
+            d = results[results.method == r]
+            if d.empty:
+                continue
+            colour, _, label, line = style(r)
+            left.axhline(float(d[c].mean()), color=colour, ls=line, label=label)
+        left.set_xscale("log")
+        left.legend(fontsize=7)
+    left.set(title="Completion against the training budget (test episodes)",
+             xlabel="environment steps trained", ylabel=METRICS[c])
+    for m, runs in curves.items():
+        gx, mu, hw = curve_band(runs, y="val_completion_ratio")
+        if gx.size == 0:
+            continue
+        colour, _, label, _ = style(m)
+        right.plot(gx, mu, color=colour, label=f"{label} (n={len(runs)})")
+        right.fill_between(gx, mu - hw, mu + hw, color=colour, alpha=0.15, linewidth=0)
+    if any(len(r) for r in curves.values()):
+        right.legend(fontsize=7)
+    right.set(title="Validation curves to the largest budget", xlabel="environment steps",
+              ylabel="completion ratio (validation episodes)")
+    fig.tight_layout()
+    return fig

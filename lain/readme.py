@@ -155,11 +155,23 @@ def _qualitative_count(table: pd.DataFrame) -> str:
             f"figures/claims.md): {_verdict_counts(table)}.")
 
 
+def _budget_line(table: pd.DataFrame) -> str:
+    """The budget study in one line, from its claims rows (lain.claims.budget_claims)."""
+    if (table.verdict == vd.NOT_COMPARABLE).all() and table.ours.eq("n/a").all():
+        return ("**Does more training change the standing?** The budget study (figures/budget.png) "
+                "has no results here (results/budget.csv).")
+    parts = [f"{r.claim.split(': ', 1)[-1]}: {r.ours}, {r.verdict}" for r in table.itertuples()]
+    return ("**Does more training change the standing?** The budget study (figures/budget.png; "
+            "rows of figures/claims.md; completion on the test episodes, paired by seed): "
+            + "; ".join(parts) + ".")
+
+
 def results_block(params: Params, profile: str, results: dict[str, pd.DataFrame],
-                  table: pd.DataFrame, qualitative: pd.DataFrame | None = None) -> str:
+                  table: pd.DataFrame, qualitative: pd.DataFrame | None = None,
+                  budget: pd.DataFrame | None = None) -> str:
     """The README's Results numbers as bullets, then the claims table (markdown): the claims
     of Figs. 4-7; D-HAPPO's qualitative claims (`qualitative`, in figures/claims.md) are one
-    line before it, the README kept short."""
+    line before it, the README kept short, and so is the budget study (`budget`, its rows)."""
     ev, seeds = params.evaluation, params.experiments.seeds
     lines = [SOURCE, "",
              f"Profile `{profile}`: {len(seeds)} training seed{'s' * (len(seeds) != 1)}, "
@@ -181,6 +193,8 @@ def results_block(params: Params, profile: str, results: dict[str, pd.DataFrame]
         lines.append(f"- {_across_points(diffs)}")
     if qualitative is not None and not qualitative.empty:
         lines.append(f"- {_qualitative_count(qualitative)}")
+    if budget is not None and not budget.empty:
+        lines.append(f"- {_budget_line(budget)}")
     lines += [f"- {_claims_count(table)}", "", markdown_table(table), ""]
     return "\n".join(lines)
 
@@ -243,7 +257,11 @@ def claims_markdown(profile: str, table: pd.DataFrame, flat: pd.DataFrame,
         "it; not resolved when a difference in env-steps is within the validation spacing; not "
         "comparable when an input is missing (named) or the scale is calibrated. Fig. 4's "
         "orderings are judged on the test episodes (results/fig4.csv), its speed on the "
-        "validation curves.\n\n"
+        "validation curves. The budget study's rows (results/budget.csv, figures/budget.png): "
+        "one run per learner and seed on the default setting alone, played on the test "
+        "episodes at each kept budget; `at Nx minus 1x` is confirmed when its interval lies "
+        "within ±0.5 points, a tie when it crosses an end, not confirmed when it lies "
+        "outside.\n\n"
         "Budget check: has every trained policy's curve flattened (`default`, the six-UAV "
         "policy, and each other policy, e.g. `fig5_8`, each on its own validation episodes)? "
         "Over the last fifth of the "
@@ -276,8 +294,8 @@ def claims_markdown(profile: str, table: pd.DataFrame, flat: pd.DataFrame,
 def build(params: Params, profile: str, results_dir: str | Path = "results",
           models_dir: str | Path = "models") -> Report:
     """Everything the report stage writes, from results/ and the curves in models/."""
-    from lain.results import (curve_groups, derived_results, diversity_results, fig4_results,
-                              policy_curves, shifted_results, sweep_results)
+    from lain.results import (budget_results, curve_groups, derived_results, diversity_results,
+                              fig4_results, policy_curves, shifted_results, sweep_results)
     results = {s: sweep_results(params, s, results_dir) for s in params.sweeps}
     curves, panels = curve_groups(params, models_dir)
     table = tb.claims_table(cl.sweep_claims(results)
@@ -285,7 +303,8 @@ def build(params: Params, profile: str, results_dir: str | Path = "results",
     groups = policy_curves(params, models_dir)
     shifted, diversity = shifted_results(results_dir), diversity_results(results_dir)
     qualitative = tb.claims_table(cl.dhappo_claims(results, shifted, groups, diversity))
-    every = pd.concat([table, qualitative], ignore_index=True)
+    budget = tb.claims_table(cl.budget_claims(budget_results(results_dir)))
+    every = pd.concat([table, qualitative, budget], ignore_index=True)
     flat = cl.budget_check(groups)
     learners = tb.learners_table(results)
     observations = tb.observation_table(results, derived_results(results_dir))
@@ -294,7 +313,7 @@ def build(params: Params, profile: str, results_dir: str | Path = "results",
     return Report(every, flat, learners, observations, results,
                   claims_markdown(profile, every, flat, learners, observations, robustness,
                                   stability, diversity),
-                  results_block(params, profile, results, table, qualitative),
+                  results_block(params, profile, results, table, qualitative, budget),
                   robustness, stability, diversity)
 
 

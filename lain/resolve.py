@@ -13,6 +13,7 @@ before any later stage removes its outputs. Otherwise OUT_DIR gets the resolved 
                              training, and the settings and scenarios it is trained over
     variants/<run>.json      the same for one Fig. 4 run (its default D-HAPPO or a variant:
                              the default setting alone), with seeds
+    budget.json              the budget study's runs: each learner's training, its kept updates
     derived.json             the same for the runs on the derived features (train_derived)
     points/<point>.json      one sweep point: sweep, setting, x, policy (its evaluate stage)
     shifts.json              each robustness shift and the default scenario under it
@@ -38,8 +39,8 @@ import yaml
 
 from lain.atomic import replace_dir
 from lain.config import ConfigError, Params, load_params
-from lain.experiments import (derived_params, fig4_runs, points, policies, policy_params,
-                              policy_settings, profile_content, setting_params, settings,
+from lain.experiments import (BUDGET_METHODS, budget_keep, budget_params, derived_params,
+                              fig4_runs, points, policies, policy_params, policy_settings, profile_content, setting_params, settings,
                               training_scenarios, variant_params, write_profile)
 from lain.robustness import shift_names, shifted_params
 
@@ -68,6 +69,12 @@ def resolved_files(params: Params) -> dict[str, str]:
         files[f"variants/{run}.json"] = _dump(
             {"scenario": p["scenario"], "training": p["training"], "settings": ["default"],
              "training_scenarios": [p["scenario"]], "seeds": seeds})
+    # the budget study (train_budget, evaluate_budget): each learner's run and its kept updates
+    files["budget.json"] = _dump(
+        {m: {"training": budget_params(params, m).model_dump(mode="json")["training"],
+             "keep": {str(u): s for u, s in budget_keep(params, m).items()}}
+         for m in BUDGET_METHODS} | {"scenario": params.model_dump(mode="json")["scenario"],
+                                     "seeds": seeds})
     files["derived.json"] = _dump({**_policy_record(params, "default", derived_params(params)),
                                    "seeds": seeds})
     files.update({f"points/{name}.json": _dump(point) for name, point in points(params).items()})

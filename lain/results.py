@@ -13,8 +13,8 @@ from pathlib import Path
 import pandas as pd
 
 from lain.config import Params
-from lain.experiments import (CURVE_Y, FIG4_DEFAULT, MODELS, fig4_runs, policies, setting_name,
-                              variant_params)
+from lain.experiments import (BUDGET_METHODS, CURVE_Y, FIG4_DEFAULT, MODELS, fig4_runs, policies,
+                              setting_name, variant_params)
 from lain.method_info import names
 from lain.outcomes import OUTCOMES
 
@@ -66,6 +66,13 @@ def policy_curves(params: Params, models_dir: str | Path = MODELS
             for pol in policies(params)}
 
 
+def budget_curves(params: Params, models_dir: str | Path = MODELS) -> dict[str, list]:
+    """The budget study's validation curves over seeds, {method: [...]}, from
+    models/budget/<method>: each run's whole curve, to the largest factor."""
+    models, seeds = Path(models_dir), params.experiments.seeds
+    return {m: _curves(models / "budget" / m, seeds) for m in BUDGET_METHODS}
+
+
 def _panel_value(run_params: Params, panel: str) -> str:
     from lain.config import learner_params
     v = getattr(learner_params(run_params, "dhappo").training, PANEL_KEY[panel])   # Fig. 4: D-HAPPO's
@@ -82,6 +89,7 @@ def fig4_groups(params: Params, models_dir: str | Path = MODELS) -> dict:
 # --- the evaluate stages' results (results/), read back -------------------------------------
 FIG4_RESULTS = "fig4.csv"          # lain.evaluate_runs.evaluate_fig4
 DERIVED_RESULTS = "derived.csv"    # lain.evaluate_runs.evaluate_derived
+BUDGET_RESULTS = "budget.csv"      # lain.evaluate_runs.evaluate_budget
 # What D-HAPPO's qualitative claims read (lain.claim_runs writes them: the evaluate_shifted
 # and diversity stages).
 SHIFTED_RESULTS = "shifted.csv"
@@ -107,6 +115,11 @@ def derived_results(results_dir: str | Path = "results"):
     """results/derived.csv (the evaluate_derived stage), or None where it is absent."""
     f = Path(results_dir) / DERIVED_RESULTS
     return pd.read_csv(f) if f.exists() else None
+
+
+def budget_results(results_dir: str | Path = "results"):
+    """results/budget.csv (the evaluate_budget stage), or None where it is absent."""
+    return _read(results_dir, BUDGET_RESULTS)
 
 
 def fig4_results(results_dir: str | Path = "results"):

@@ -35,7 +35,7 @@ from lain.marl.rollout import Rollout, SlotRecord, credited_rewards
 from lain.marl.checkpoint import CheckpointError, read_checkpoint, save_checkpoint
 from lain.marl.happo import HAPPO, Sizes
 
-__all__ = ["METHODS", "Runner", "TrainResult", "train", "train_seeds", "resolve_device",
+__all__ = ["METHODS", "Runner", "TrainResult", "train", "train_seeds", "kept_checkpoint", "resolve_device",
            "CURVE_METRICS", "VALIDATION_PREFIX", "TRAINING_CODE", "code_fingerprint", "FOREIGN"]
 
 METHODS = ("happo", "dhappo")
@@ -349,9 +349,14 @@ class TrainResult:
         return pd.read_csv(self.curve_csv)
 
 
+def kept_checkpoint(out_dir: str | Path, update: int) -> Path:
+    """Where train(keep=...) keeps the checkpoint of `update`: out_dir/checkpoint_<update>.pt."""
+    return Path(out_dir) / f"checkpoint_{int(update)}.pt"
+
+
 def train(method: str, params: Params, seed: int, out_dir: str | Path, *, progress: bool = True,
           make_env: EnvFactory | None = None, foreign: str = "raise",
-          scenarios: Sequence[Scenario] | None = None) -> TrainResult:
+          scenarios: Sequence[Scenario] | None = None, keep: Sequence[int] = ()) -> TrainResult:
     """Train `method` ('happo' | 'dhappo') for params.training.total_env_steps env-steps.
 
     Writes out_dir/curve.csv (one row per update) and out_dir/checkpoint.pt (every
@@ -370,6 +375,13 @@ def train(method: str, params: Params, seed: int, out_dir: str | Path, *, progre
     `scenarios`: train one policy over these scenarios in turn (update k on
     scenarios[k % len]); validation stays on params.scenario. Default: params.scenario only.
     `make_env(update)` replaces the BatchedEnv factory (tests).
+
+    `keep`: update counts whose checkpoint is also kept, as out_dir/checkpoint_<update>.pt
+    (kept_checkpoint), written when that update is reached, before checkpoint.pt: the budget
+    study's 1x, 2x, ... of one run. Not part of the run's identity. A resumed run writes the
+    ones still ahead, equal to the uninterrupted run's (the one at the update resumed from is
+    written from it if absent); one behind it and absent (keep changed since) cannot be made again: the run starts over under "restart",
+    and CheckpointError is raised under "raise".
     """
     if foreign not in FOREIGN:
         raise ValueError(f"foreign: must be one of {FOREIGN}, got {foreign!r}")
@@ -380,14 +392,28 @@ def train(method: str, params: Params, seed: int, out_dir: str | Path, *, progre
     ckpt, curve_csv = out / "checkpoint.pt", out / "curve.csv"
     torch.set_num_threads(cfg.torch_threads)         # process-wide: set here, at the entry point
     runner = Runner(method, params, seed, make_env, scenarios)
+    keep = sorted({int(u) for u in keep})
+    if keep and not 1 <= keep[0] <= keep[-1] <= runner.n_updates():
+        raise ValueError(f"keep: update counts within 1..{runner.n_updates()}, got {keep}")
     if ckpt.exists():
         why = runner.stale(ckpt) if foreign == "restart" else None
+        if not why:
+            runner.load(ckpt)
+            if runner.update_idx in keep and not kept_checkpoint(out, runner.update_idx).exists():
+                runner.save(kept_checkpoint(out, runner.update_idx))   # the state just loaded
+            lost = [u for u in keep
+                    if u <= runner.update_idx and not kept_checkpoint(out, u).exists()]
+            if lost and foreign == "raise":
+                raise CheckpointError(f"{ckpt}: at update {runner.update_idx}, past the kept "
+                                      f"update(s) {lost} whose checkpoints are absent: use "
+                                      "another out_dir, or delete the checkpoint to start over")
+            if lost:
+                why = f"{ckpt}: past the kept update(s) {lost}, their checkpoints absent"
+                runner = Runner(method, params, seed, make_env, scenarios)
         if why:
             print(f"{why}: discarded, training starts over", flush=True)
-            for f in (ckpt, curve_csv):
+            for f in (ckpt, curve_csv, *out.glob("checkpoint_*.pt")):
                 f.unlink(missing_ok=True)
-        else:
-            runner.load(ckpt)
     n_updates = runner.n_updates()
     if 0 < runner.update_idx < n_updates:
         print(f"{ckpt}: resuming from update {runner.update_idx} of {n_updates}", flush=True)
@@ -396,6 +422,8 @@ def train(method: str, params: Params, seed: int, out_dir: str | Path, *, progre
         while runner.update_idx < n_updates:
             row = runner.run_update()
             write_csv(pd.DataFrame(runner.curve), curve_csv)
+            if runner.update_idx in keep:
+                runner.save(kept_checkpoint(out, runner.update_idx))
             if runner.update_idx % cfg.checkpoint_every_updates == 0 or \
                     runner.update_idx == n_updates:
                 runner.save(ckpt)
@@ -411,26 +439,27 @@ def train(method: str, params: Params, seed: int, out_dir: str | Path, *, progre
 
 def train_seeds(method: str, params: Params, seeds: tuple[int, ...] | list[int],
                 out_root: str | Path, *, workers: int = 1, progress: bool = True,
-                foreign: str = "raise", scenarios: Sequence[Scenario] | None = None
-                ) -> dict[int, TrainResult]:
+                foreign: str = "raise", scenarios: Sequence[Scenario] | None = None,
+                keep: Sequence[int] = ()) -> dict[int, TrainResult]:
     """train() once per seed into out_root/<seed>, up to `workers` runs at once.
 
     Each run is single-threaded (training.torch_threads), so on a machine with n cores n runs
     side by side take about the time of one. Runs go to separate spawned processes and each
     depends only on its own seed, so the results equal sequential training. An interrupted
-    call resumes, run by run, from the checkpoints. `foreign`, `scenarios`: as in train().
+    call resumes, run by run, from the checkpoints. `foreign`, `scenarios`, `keep`: as in
+    train().
     """
     out_root, seeds = Path(out_root), [int(s) for s in seeds]
     workers = max(1, min(workers, len(seeds)))
     if workers == 1:
         return {s: train(method, params, s, out_root / str(s), progress=progress, foreign=foreign,
-                         scenarios=scenarios)
+                         scenarios=scenarios, keep=keep)
                 for s in seeds}
     pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
     with pool, tqdm(total=len(seeds), disable=not progress, desc=f"{method} seeds",
                     unit="run") as bar:
         futures = {s: pool.submit(train, method, params, s, out_root / str(s), progress=False,
-                                  foreign=foreign, scenarios=scenarios)
+                                  foreign=foreign, scenarios=scenarios, keep=keep)
                    for s in seeds}
         results = {}
         for s, future in futures.items():
