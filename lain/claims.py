@@ -473,9 +473,9 @@ def budget_claims(budget: pd.DataFrame | None) -> list[Claim]:
                                 f"-> {PCT.pm(level(hi_rows, c))})", [part]))
     name = BUDGET_STANDING.format(hi=hi)
     at = pd.concat([_factor_rows(budget, m, hi) for m in ("happo", "dhappo")])
-    if method_rows(at, "dhappo").empty or method_rows(at, "happo").empty:
-        out.append(missing_claim(name, "D-HAPPO above HAPPO", f"the budget study at {hi}x "
-                                 "(results/budget.csv)"))
+    if hi == 1 or method_rows(at, "dhappo").empty or method_rows(at, "happo").empty:
+        out.append(missing_claim(name, "D-HAPPO above HAPPO", "both learners' budget study at "
+                                 "a factor past 1x (results/budget.csv)"))
         return out
     part, ours = ahead_of_each(at.assign(x=float(hi)), float(hi), c, "dhappo", ("happo",), 0.0,
                                False, "D-HAPPO - HAPPO > 0", f"at {hi}x")

@@ -109,7 +109,7 @@ SIMULATOR = {f"lain/{m}.py" for m in ("env", "world", "channel", "energy", "auct
                                       "bounds", "evaluate", "pz", "methods")}
 
 
-@pytest.mark.parametrize("stage", ["fig", "fig4", "report"])
+@pytest.mark.parametrize("stage", ["fig", "fig4", "budget", "report"])
 def test_drawing_and_reporting_run_no_simulator_nor_learner(stage):
     """The figure and report stages read results (lain.results, lain.stats, lain.method_info):
     none of their code, imports inside functions included (lain.deps' walk), is the simulator's

@@ -24,7 +24,7 @@ def _digests(folder: Path) -> dict[str, str]:
 
 def test_every_figure_is_produced(smoke_build):
     smoke = smoke_build.path                         # read only: the shared build
-    for name in ("fig4", "fig5", "fig6", "fig7", "explore_map", "baselines_fig5"):
+    for name in ("fig4", "fig5", "fig6", "fig7", "budget", "explore_map", "baselines_fig5"):
         for ext in (".pdf", ".png"):
             assert (smoke / "figures" / f"{name}{ext}").stat().st_size > 0
     claims = (smoke / "figures" / "claims.md").read_text()
@@ -34,6 +34,45 @@ def test_every_figure_is_produced(smoke_build):
     for name, stage in lock.items():
         for out in stage.get("outs", []):
             assert (smoke / out["path"]).exists(), f"{name}: {out['path']} missing"
+
+
+def test_the_budget_study_runs_at_smoke_size(smoke_build):
+    """Every seed of both learners at every factor's env-steps (smoke: 1x and 2x of 200), the
+    two rules beside them, the kept checkpoints and whole curves, and its rows in the report."""
+    import pandas as pd
+    from lain.claims import BUDGET_STANDING, BUDGET_SUFFICES
+    from lain.config import load_params
+    from lain.evaluate_runs import BUDGET_RULES
+    from lain.experiments import budget_keep
+    smoke = smoke_build.path                         # read only: the shared build
+    params = load_params(smoke / "params.yaml", profile="smoke")
+    factors = params.experiments.budget_study.factors
+    assert factors == (1, 2)
+    df = pd.read_csv(smoke / "results" / "budget.csv")
+    assert set(df.method) == {"happo", "dhappo", *BUDGET_RULES}
+    for m in ("happo", "dhappo"):
+        keep = budget_keep(params, m)
+        d = df[df.method == m]
+        assert sorted(d.env_steps.unique()) == sorted(keep.values()) == [200, 400]
+        assert sorted(d.factor.unique()) == list(factors)
+        for steps, at in d.groupby("env_steps"):
+            assert set(at.train_seed) == set(params.experiments.seeds)
+            assert len(at) == params.evaluation.episodes * len(params.experiments.seeds)
+        for s in params.experiments.seeds:
+            run = smoke / "models" / "budget" / m / str(s)
+            assert sorted(p.name for p in run.glob("checkpoint_*.pt")) == \
+                sorted(f"checkpoint_{u}.pt" for u in keep)
+            assert pd.read_csv(run / "curve.csv").env_steps.max() == max(keep.values())
+    for r in BUDGET_RULES:
+        assert len(df[df.method == r]) == params.evaluation.episodes
+    for ext in (".pdf", ".png"):
+        assert (smoke / "figures" / f"budget{ext}").stat().st_size > 0
+    claims = (smoke / "figures" / "claims.md").read_text()
+    for name in (BUDGET_SUFFICES.format(learner="HAPPO", hi=2),
+                 BUDGET_SUFFICES.format(learner="D-HAPPO", hi=2), BUDGET_STANDING.format(hi=2)):
+        assert f"| {name} |" in claims
+    assert "Does more training change the standing?" in (smoke / "figures" /
+                                                         "results.md").read_text()
 
 
 def test_dhappo_qualitative_claims_are_measured_and_rows_of_the_claims_table(smoke_build):
