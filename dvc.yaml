@@ -270,19 +270,21 @@ stages:
           persist: true
 
   # The budget study: HAPPO and D-HAPPO, each with its shipped settings, on the default setting
-  # alone (as Fig. 4's default run), every seed in one stage, one run trained to the largest
-  # factor of experiments.budget_study times training.total_env_steps, its checkpoint kept at
-  # every factor (checkpoint_<update>.pt; runs/resolved/budget.json). D-HAPPO's 1x is the Fig. 4
-  # default run's weights (tests/test_budget.py) but is trained again here: the stage then
-  # waits for no other and starts with the first wave, at 1/8 of its cost (docs/budgets.md).
+  # alone (as Fig. 4's default run), one run per seed trained to the largest factor of
+  # experiments.budget_study times training.total_env_steps, its checkpoint kept at every factor
+  # (checkpoint_<update>.pt; runs/resolved/budget.json). One stage per run: the longest runs of
+  # the pipeline (D-HAPPO's ~18 min of a core each), spread over the workers. D-HAPPO's 1x has
+  # the Fig. 4 default run's weights (tests/test_budget.py) but is trained again here: the stages
+  # then wait for no other and start with the first wave, at 1/8 of their cost (docs/budgets.md).
   train_budget:
     matrix:
       method: [happo, dhappo]
+      seed: ${seeds}
     cmd: >-
-      papermill notebooks/train.ipynb runs/train/budget-${item.method}.ipynb -k python3
-      --engine lain --cwd . --log-level ERROR -p profile ${profile} -p method ${item.method}
-      -p budget True -p every_seed True -p progress False -p foreign restart
-      -p out_dir models/budget/${item.method}
+      papermill notebooks/train.ipynb runs/train/budget-${item.method}-${item.seed}.ipynb
+      -k python3 --engine lain --cwd . --log-level ERROR -p profile ${profile}
+      -p method ${item.method} -p budget True -p seed ${item.seed} -p progress False
+      -p foreign restart -p out_dir models/budget/${item.method}/${item.seed}
     deps:
       - runs/resolved/budget.json
       - notebooks/train.ipynb
@@ -314,8 +316,8 @@ stages:
       - lain/theme.py
       - lain/world.py
     outs:
-      - runs/train/budget-${item.method}.ipynb
-      - models/budget/${item.method}:
+      - runs/train/budget-${item.method}-${item.seed}.ipynb
+      - models/budget/${item.method}/${item.seed}:
           persist: true
 
   # The learners on the derived per-task features (training.observation: derived; model.md
@@ -471,7 +473,7 @@ stages:
       - results/fig4.csv
 
   # The budget study's kept checkpoints (every factor, every seed) on the default setting's test
-  # episodes, beside obs-rule and the cap-blind rule: figures/budget and two claims rows.
+  # episodes, beside obs-rule and the cap-blind rule: figures/budget and its claims rows.
   evaluate_budget:
     cmd: >-
       papermill notebooks/evaluate_runs.ipynb runs/evaluate_budget.ipynb -k python3 --engine lain
