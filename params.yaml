@@ -289,7 +289,9 @@ profiles:                     # dotted overrides; `make repro PROFILE=smoke` sel
     sweeps.fig5.values: [2, 6]
     sweeps.fig6.values: [1.1]
     sweeps.fig7.values: [1.8e7]
-  default:                    # what `make repro` runs: 2 h 42 min at JOBS=2 on the slower 2-core machine, 78 stages (docs/budgets.md)
+  default:                    # what `make repro` runs: 2 h 42 min at JOBS=2 on the slower 2-core machine, 78 stages
+                              # (docs/budgets.md), before the budget study: its 8 stages ~+75 core-minutes, ~+40
+                              # min at JOBS=2 (estimated)
     # Fig. 4a with all five of the paper's activations (tanh, the default run; ReLU, sigmoid,
     # SELU, leaky ReLU): the paper finds tanh and ReLU best, and that is judged against each of
     # the other three, not sigmoid alone. Each of the two stages costs what a default-sized
@@ -305,5 +307,6 @@ profiles:                     # dotted overrides; `make repro PROFILE=smoke` sel
     experiments.shared_env_steps: 4000000
     experiments.budget_scale_by_uavs: {}   # the paper's one budget for every run
     experiments.seeds: [0, 1, 2, 3, 4]
+    experiments.budget_study.factors: [1, 2]   # 8x the paper's budget would be 32M env-steps a run
     evaluation.episodes: 32
     experiments.policy_per: setting
