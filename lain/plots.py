@@ -247,6 +247,10 @@ def budget_panels(results: pd.DataFrame | None, curves: dict[str, list[pd.DataFr
             colour, _, label, line = style(r)
             left.axhline(float(d[c].mean()), color=colour, ls=line, label=label)
         left.set_xscale("log")
+        kept = sorted(results.env_steps.dropna().unique()) if "env_steps" in results else []
+        if kept:                                  # the kept budgets, written out
+            left.set_xticks(kept, [f"{s:,.0f}" for s in kept])
+            left.minorticks_off()
         left.legend(fontsize=7)
     left.set(title="Completion against the training budget (test episodes)",
              xlabel="environment steps trained", ylabel=METRICS[c])

@@ -22,7 +22,7 @@ def _images(nb: dict) -> list[int]:
             for o in c.get("outputs", []) if "image/png" in o.get("data", {})]
 
 
-@pytest.mark.parametrize("name, n_figures", [("fig5", 1), ("explore", 2)])
+@pytest.mark.parametrize("name, n_figures", [("fig5", 1), ("explore", 2), ("budget", 1)])
 def test_figure_notebook_shows_each_figure_once(smoke_build, name, n_figures):
     """The executed notebook of the stage (runs/NAME.ipynb, what papermill wrote) shows each
     figure it saved once: a figure saved and then shown again by the cell's end would be two."""
