@@ -265,5 +265,10 @@ def budget_panels(results: pd.DataFrame | None, curves: dict[str, list[pd.DataFr
         right.legend(fontsize=7)
     right.set(title="Validation curves to the largest budget", xlabel="environment steps",
               ylabel="completion ratio (validation episodes)")
+    for ax, empty in ((left, results is None or results.empty),
+                      (right, not any(len(r) for r in curves.values()))):
+        if empty:                                  # say so, rather than draw a blank panel
+            ax.text(0.5, 0.5, "not run here (the budget study's stages)", ha="center",
+                    va="center", transform=ax.transAxes, color="0.4")
     fig.tight_layout()
     return fig

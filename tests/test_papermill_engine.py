@@ -22,7 +22,7 @@ def test_every_stage_runs_its_notebook_on_lains_engine():
     stages = yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"]
     cmds = {name: s.get("do", s)["cmd"] for name, s in stages.items()}
     notebooks = {name: cmd for name, cmd in cmds.items() if cmd.startswith("papermill ")}
-    assert len(notebooks) == 14, sorted(notebooks)
+    assert len(notebooks) == 17, sorted(notebooks)
     for name, cmd in notebooks.items():
         assert " --engine lain " in cmd, name
 

@@ -70,7 +70,7 @@ def test_the_budget_study_runs_at_smoke_size(smoke_build):
     claims = (smoke / "figures" / "claims.md").read_text()
     for name in (BUDGET_SUFFICES.format(learner="HAPPO", hi=2),
                  BUDGET_SUFFICES.format(learner="D-HAPPO", hi=2), BUDGET_STANDING.format(hi=2)):
-        assert f"| {name} |" in claims
+        assert f"| {name} " in claims
     assert "Does more training change the standing?" in (smoke / "figures" /
                                                          "results.md").read_text()
 

@@ -35,8 +35,8 @@ from lain.marl.rollout import Rollout, SlotRecord, credited_rewards
 from lain.marl.checkpoint import CheckpointError, read_checkpoint, save_checkpoint
 from lain.marl.happo import HAPPO, Sizes
 
-__all__ = ["METHODS", "Runner", "TrainResult", "train", "train_seeds", "kept_checkpoint", "resolve_device",
-           "CURVE_METRICS", "VALIDATION_PREFIX", "TRAINING_CODE", "code_fingerprint", "FOREIGN"]
+__all__ = ["METHODS", "Runner", "TrainResult", "train", "train_seeds", "kept_checkpoint",
+           "resolve_device", "CURVE_METRICS", "VALIDATION_PREFIX", "TRAINING_CODE", "code_fingerprint", "FOREIGN"]
 
 METHODS = ("happo", "dhappo")
 CURVE_METRICS = ("episode_reward", "energy_efficiency_bit_per_j", "completion_ratio",
@@ -380,8 +380,9 @@ def train(method: str, params: Params, seed: int, out_dir: str | Path, *, progre
     (kept_checkpoint), written when that update is reached, before checkpoint.pt: the budget
     study's 1x, 2x, ... of one run. Not part of the run's identity. A resumed run writes the
     ones still ahead, equal to the uninterrupted run's (the one at the update resumed from is
-    written from it if absent); one behind it and absent (keep changed since) cannot be made again: the run starts over under "restart",
-    and CheckpointError is raised under "raise".
+    written from it if absent, as when a finished run is continued); one behind it and absent
+    (keep changed since) cannot be made again: the run starts over under "restart", and
+    CheckpointError is raised under "raise".
     """
     if foreign not in FOREIGN:
         raise ValueError(f"foreign: must be one of {FOREIGN}, got {foreign!r}")
