@@ -36,7 +36,8 @@ from lain.marl.checkpoint import CheckpointError, read_checkpoint, save_checkpoi
 from lain.marl.happo import HAPPO, Sizes
 
 __all__ = ["METHODS", "Runner", "TrainResult", "train", "train_seeds", "kept_checkpoint",
-           "resolve_device", "CURVE_METRICS", "VALIDATION_PREFIX", "TRAINING_CODE", "code_fingerprint", "FOREIGN"]
+           "resolve_device", "CURVE_METRICS", "VALIDATION_PREFIX", "TRAINING_CODE",
+           "code_fingerprint", "FOREIGN"]
 
 METHODS = ("happo", "dhappo")
 CURVE_METRICS = ("episode_reward", "energy_efficiency_bit_per_j", "completion_ratio",
