@@ -15,7 +15,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 __all__ = ["ConfigError", "Params", "Scenario", "Training", "load_params", "parse_params",
            "learner_params",
-           "with_overrides", "ASSIGNERS"]
+           "with_overrides", "params_from", "ASSIGNERS"]
 
 ASSIGNERS = ("vcg", "paper-greedy", "nearest", "gm-sp", "mu-so", "lb-rbo")
 
@@ -572,3 +572,16 @@ def main(argv: list[str] | None = None) -> int:
 
 if __name__ == "__main__":
     raise SystemExit(main())
+
+
+def params_from(params: "Params | str | Path | None" = None, **overrides: Any) -> Params:
+    """Params for an env made by keyword (lain.pz): a Params object, a params.yaml path, or None
+    for params.yaml in the current directory; `overrides` dotted keys with `__` for the dots,
+    e.g. scenario__n_uavs=2 (validated: a bad value raises ConfigError)."""
+    if params is None:
+        params = load_params()
+    elif isinstance(params, (str, Path)):
+        params = load_params(params)
+    elif not isinstance(params, Params):
+        raise TypeError(f"params: expected Params, a path or None, got {type(params).__name__}")
+    return with_overrides(params, {k.replace("__", "."): v for k, v in overrides.items()})

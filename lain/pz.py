@@ -60,7 +60,7 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from lain.config import Params, load_params, with_overrides
+from lain.config import Params, params_from
 from lain.env import BatchedEnv, Step
 
 __all__ = ["parallel_env", "IAGCNParallelEnv", "FlatMaskMultiDiscrete", "ModelOffloader",
@@ -73,14 +73,7 @@ def parallel_env(params: Params | str | Path | None = None, seed: int = 0, strea
     ``params.yaml`` in the current directory. ``stream``: which of the seed's episode streams
     it plays. ``overrides``: dotted keys with ``__`` for the dots, e.g. ``scenario__n_uavs=2``
     (validated: a bad value raises ConfigError)."""
-    if params is None:
-        params = load_params()
-    elif isinstance(params, (str, Path)):
-        params = load_params(params)
-    elif not isinstance(params, Params):
-        raise TypeError(f"params: expected Params, a path or None, got {type(params).__name__}")
-    dotted = {k.replace("__", "."): v for k, v in overrides.items()}
-    return IAGCNParallelEnv(with_overrides(params, dotted), seed=seed, stream=stream)
+    return IAGCNParallelEnv(params_from(params, **overrides), seed=seed, stream=stream)
 
 
 class FlatMaskMultiDiscrete(spaces.MultiDiscrete):

@@ -68,7 +68,7 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import AECEnv
 
-from lain.config import Params, load_params, with_overrides
+from lain.config import Params, params_from
 from lain.decisions import SlotDecisions, decide_slot, decision_dims, layout_of
 from lain.env import BatchedEnv
 
@@ -82,14 +82,7 @@ def aec_env(params: Params | str | Path | None = None, seed: int = 0, stream: in
     plays. ``observation``: 'paper' or 'derived' (default: the params' training.observation).
     ``overrides``: dotted keys with ``__`` for the dots, e.g. ``scenario__n_uavs=2`` (validated:
     a bad value raises ConfigError)."""
-    if params is None:
-        params = load_params()
-    elif isinstance(params, (str, Path)):
-        params = load_params(params)
-    elif not isinstance(params, Params):
-        raise TypeError(f"params: expected Params, a path or None, got {type(params).__name__}")
-    dotted = {k.replace("__", "."): v for k, v in overrides.items()}
-    params = with_overrides(params, dotted)
+    params = params_from(params, **overrides)
     return IAGCNAECEnv(params, seed=seed, stream=stream,
                        observation=observation or params.training.observation)
 

@@ -84,10 +84,6 @@ class MLPBase(nn.Sequential):
                     ln2_b=_np(ln2.bias), w2_t=_np(lin2.weight))
 
 
-def _mlp(n_in: int, hidden: int, activation: str) -> MLPBase:
-    return MLPBase(n_in, hidden, activation)
-
-
 class DestHead(nn.Module):
     """The logit of every destination from ONE set of weights:
         logits[:, d, 0] = w_2 . act(W_h h + W_g g_d + b_1) + b_2,
@@ -136,7 +132,7 @@ class MLPActor(nn.Module):
                  task: tuple[int, ...]):
         super().__init__()
         self.n_dest, self.activation = n_dest, activation
-        self.body = _mlp(obs_dim, hidden, activation)
+        self.body = MLPBase(obs_dim, hidden, activation)
         self.obs_head = DestHead(hidden, n_dest, dest, activation, task)
 
     def forward(self, obs: Tensor, noise: Tensor | None = None) -> ActorOut:
@@ -179,7 +175,7 @@ class DiffusionActor(nn.Module):
         gain = nn.init.calculate_gain(activation)
         act = ACTIVATIONS[activation]
         self.act = act()
-        self.encoder = _mlp(obs_dim, hidden, activation)                       # phi
+        self.encoder = MLPBase(obs_dim, hidden, activation)                     # phi
         self.time_mlp = nn.Sequential(_linear(self.TIME_DIM, hidden, gain), act(),
                                       _linear(hidden, hidden, gain))
         # D_theta(z_t, phi, t): first layer split into its three inputs so that the phi and t

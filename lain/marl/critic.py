@@ -4,7 +4,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
-from lain.marl.actors import _linear, _mlp
+from lain.marl.actors import MLPBase, _linear
 
 __all__ = ["VCritic", "ValueNorm", "value_loss"]
 
@@ -18,7 +18,7 @@ class VCritic(nn.Module):
     def __init__(self, state_dim: int, hidden: int, activation: str, heads: int | None = None):
         super().__init__()
         self.heads = heads
-        self.body = _mlp(state_dim, hidden, activation)
+        self.body = MLPBase(state_dim, hidden, activation)
         self.out = _linear(hidden, heads or 1, gain=1.0)
 
     def forward(self, state: Tensor) -> Tensor:
