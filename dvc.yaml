@@ -155,9 +155,12 @@ stages:
       - lain/world.py
     outs:
       - runs/baselines.ipynb
-      - results/baselines_fig5.csv
-      - results/baselines_fig6.csv
-      - results/baselines_fig7.csv
+      - results/baselines_fig5.csv:
+          cache: false
+      - results/baselines_fig6.csv:
+          cache: false
+      - results/baselines_fig7.csv:
+          cache: false
       - figures/baselines_fig5.pdf:
           cache: false
       - figures/baselines_fig5.png:
@@ -190,7 +193,7 @@ stages:
       -p method ${item.method} -p setting ${item.setting} -p seed ${item.seed} -p progress False
       -p foreign restart -p out_dir models/${item.method}/${item.setting}/${item.seed}
     deps:
-      - runs/resolved/policies/${item.setting}.json
+      - runs/resolved/policies/${item.method}/${item.setting}.json
       - notebooks/train.ipynb
       - lain/__init__.py
       - lain/assigners.py
@@ -420,7 +423,8 @@ stages:
         - models/dhappo/${item.policy}
       outs:
         - runs/evaluate/${key}.ipynb
-        - results/${item.sweep}/${item.setting}.csv
+        - results/${item.sweep}/${item.setting}.csv:
+            cache: false
 
   # Fig. 4's runs on the default setting's test episodes, each seed's final checkpoint: what
   # Fig. 4's orderings are judged on (the validation episodes chose the training settings).
@@ -470,7 +474,8 @@ stages:
       - models/fig4
     outs:
       - runs/evaluate_fig4.ipynb
-      - results/fig4.csv
+      - results/fig4.csv:
+          cache: false
 
   # The budget study's kept checkpoints (every factor, every seed) on the default setting's test
   # episodes, beside obs-rule and the cap-blind rule: figures/budget and its claims rows.
@@ -520,7 +525,8 @@ stages:
       - models/budget
     outs:
       - runs/evaluate_budget.ipynb
-      - results/budget.csv
+      - results/budget.csv:
+          cache: false
 
   # The learners on the derived per-task features at the default setting, on its test
   # episodes: rows of the learners table beside the default (paper-observation) learners.
@@ -571,7 +577,8 @@ stages:
       - models/dhappo-derived/default
     outs:
       - runs/evaluate_derived.ipynb
-      - results/derived.csv
+      - results/derived.csv:
+          cache: false
 
   # D-HAPPO's robustness claim: the default policy's checkpoints and the rules on the test
   # episodes of the default setting under each shift of params.yaml `robustness.shifts`
@@ -626,7 +633,8 @@ stages:
       - models/dhappo/default
     outs:
       - runs/evaluate_shifted.ipynb
-      - results/shifted.csv
+      - results/shifted.csv:
+          cache: false
 
   # D-HAPPO's decision-diversity claim: the default policy's checkpoints on the default
   # setting's test episodes, each decision's action entropy (D-HAPPO: the mixture over latents)
@@ -681,12 +689,32 @@ stages:
       - models/dhappo/default
     outs:
       - runs/diversity.ipynb
-      - results/diversity.csv
+      - results/diversity.csv:
+          cache: false
+
+  # Every training run's validation curve (models/**/curve.csv), without its checkpoint, to
+  # results/curves, which git tracks with the evaluate stages' tables: what Fig. 4, the budget
+  # figure and the report read, so that a fresh clone draws the published curves.
+  curves:
+    cmd: python -m lain.curves models results/curves
+    deps:
+      - lain/__init__.py
+      - lain/atomic.py
+      - lain/curves.py
+      - models/happo
+      - models/dhappo
+      - models/happo-derived
+      - models/dhappo-derived
+      - models/fig4
+      - models/budget
+    outs:
+      - results/curves:
+          cache: false
 
   fig4:
     cmd: >-
       papermill notebooks/fig4.ipynb runs/fig4.ipynb -k python3 --engine lain --cwd .
-      --log-level ERROR -p profile ${profile} -p out_dir figures
+      --log-level ERROR -p profile ${profile} -p results_dir results -p out_dir figures
     deps:
       - runs/resolved/sections/experiments.json
       - runs/resolved/sections/training.json
@@ -701,7 +729,7 @@ stages:
       - lain/results.py
       - lain/stats.py
       - lain/theme.py
-      - models/fig4
+      - results/curves/fig4
     outs:
       - runs/fig4.ipynb
       - figures/fig4.pdf:
@@ -727,7 +755,7 @@ stages:
       - lain/stats.py
       - lain/theme.py
       - results/budget.csv
-      - models/budget
+      - results/curves/budget
     outs:
       - runs/budget.ipynb
       - figures/budget.pdf:
@@ -798,9 +826,7 @@ stages:
       - results/shifted.csv
       - results/diversity.csv
       - results/budget.csv
-      - models/happo
-      - models/dhappo
-      - models/fig4
+      - results/curves
     outs:
       - runs/report.ipynb
       - figures/claims.md:

@@ -142,8 +142,8 @@ training:                     # HAPPO / D-HAPPO (model.md §10); HARL's HAPPO de
                               # episodes per update of each setting the six-UAV policy plays, at ~3/4
                               # of 4's cost
   total_env_steps: 10500      # env-steps of a run trained on one setting (one = one slot of one episode):
-                              # 35 updates; the Fig. 5 policies (times experiments.budget_scale_by_uavs
-                              # at 8 and 10 UAVs) and every Fig. 4 run. Chosen with `python
+                              # 35 updates; the Fig. 5 policies (times their experiments.by_policy
+                              # budget_scale at 8 and 10 UAVs) and every Fig. 4 run. Chosen with `python
                               # -m lain.bench learn` on the validation episodes so that every run is at
                               # its plateau (HAPPO's from ~7k, D-HAPPO's from ~6-8k; docs/learners.md). A policy trained over
                               # several settings: experiments.shared_env_steps
@@ -224,11 +224,18 @@ experiments:                  # what the pipeline trains (lain/experiments.py)
                               # validation episodes D-HAPPO was at its plateau from ~20k (docs/learners.md)
   derived_env_steps: 3000     # env-steps of a run on the derived features (train_derived): at the plateau
                               # after 1-3 updates (docs/learners.md)
-  budget_scale_by_uavs: {8: 2.0, 10: 2.0}   # a policy trained alone on this many UAVs gets this many
-                              # times training.total_env_steps (21,000 here): at 8 and 10 UAVs each actor
-                              # sees fewer decisions per update and the validation curves still rise at
-                              # 10,500 (docs/learners.md, "Credit, sample use and budget"); ~+10% of the
+  by_policy:                  # each trained policy's own settings, per learner, over training and
+                              # training.by_method: training keys, and budget_scale (times the env-steps
+                              # the policy trains for otherwise). A policy is named as its setting
+                              # (lain.experiments); an entry for one the profile does not train applies to
+                              # nothing. Chosen on the validation episodes of that policy's setting, paired
+                              # over 3 seeds (docs/learners.md, "Settings per trained policy").
+                              # 8 and 10 UAVs, both learners: twice the budget (21,000 env-steps); each
+                              # actor sees fewer decisions per update and the validation curves still rise
+                              # at 10,500 (docs/learners.md, "Credit, sample use and budget"); ~+10% of the
                               # default pipeline's train time (docs/budgets.md)
+    fig5_8: {happo: {budget_scale: 2.0}, dhappo: {budget_scale: 2.0}}
+    fig5_10: {happo: {budget_scale: 2.0}, dhappo: {budget_scale: 2.0}}
   budget_study:               # does a longer budget change the standing? HAPPO and D-HAPPO on the default
                               # setting alone (as Fig. 4's default run), every seed, one run each trained to
                               # the largest factor x training.total_env_steps, its checkpoint kept at every
@@ -305,7 +312,7 @@ profiles:                     # dotted overrides; `make repro PROFILE=smoke` sel
     training.total_env_steps: 4000000
     training.checkpoint_every_updates: 20
     experiments.shared_env_steps: 4000000
-    experiments.budget_scale_by_uavs: {}   # the paper's one budget for every run
+    experiments.by_policy: {}        # the paper's one budget and settings for every run
     experiments.seeds: [0, 1, 2, 3, 4]
     experiments.budget_study.factors: [1, 2]   # 8x the paper's budget would be 32M env-steps a run
     evaluation.episodes: 32

@@ -162,6 +162,9 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", type=int, default=2, help="learn: runs side by side")
     ap.add_argument("--alone", action="store_true",
                     help="learn: train on the default setting alone (as Fig. 4's runs)")
+    ap.add_argument("--policy", default="default",
+                    help="learn: the trained policy to run as the pipeline trains it, on its "
+                         "setting's validation episodes (default, fig5_8, ...)")
     ap.add_argument("--method", action="append", choices=["happo", "dhappo"],
                     help="train, learn: one learner (repeatable; default both)")
     ap.add_argument("--reference", action="store_true",
@@ -192,9 +195,12 @@ def main(argv=None) -> int:
                      updates=args.updates)
     elif args.what == "learn":
         from lain.tools.learn_bench import bench_learn
-        result = bench_learn(alone=args.alone, methods=tuple(args.method or ("happo", "dhappo")),
-                             seeds=tuple(args.seeds), steps=args.steps, workers=args.workers,
-                             overrides=overrides)
+        try:
+            result = bench_learn(methods=tuple(args.method or ("happo", "dhappo")),
+                                 seeds=tuple(args.seeds), steps=args.steps, workers=args.workers,
+                                 overrides=overrides, alone=args.alone, policy=args.policy)
+        except ConfigError as exc:
+            ap.error(str(exc))
     else:
         result = bench_bound()
     if args.json:

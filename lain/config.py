@@ -7,6 +7,7 @@ key and what is allowed, e.g. ``scenario.n_uavs: must be >= 1, got -2``.
 from __future__ import annotations
 
 import copy
+import math
 from pathlib import Path
 from typing import Annotated, Any, Literal, Mapping
 
@@ -311,9 +312,12 @@ class Experiments(Strict):
     shared_env_steps: int = Field(default=3000, ge=1)
     # env-steps of a run on the derived per-task features (the train_derived stage)
     derived_env_steps: int = Field(default=3000, ge=1)
-    # a policy trained alone on a setting of this many UAVs gets this many times
-    # training.total_env_steps (lain.experiments.policy_params); any other count: 1
-    budget_scale_by_uavs: dict[int, Annotated[float, Field(gt=0)]] = Field(default_factory=dict)
+    # Each trained policy's own settings per learner, over training and training.by_method:
+    # {policy: {learner: {training key: value, budget_scale: x}}}; budget_scale multiplies the
+    # env-steps the policy would train for otherwise (lain.experiments.policy_params). A policy
+    # is named as its setting (`default`, `fig5_8`); checked against the sweeps in Params.
+    by_policy: dict[str, dict[Literal["happo", "dhappo"], dict[str, Any]]] = Field(
+        default_factory=dict)
     # setting: one policy per setting of Figs. 5-7; uav_count: one policy per number of UAVs
     # (the only setting key that changes the observation and action sizes), trained over every
     # setting with that count (lain.experiments.policy_settings)
@@ -378,9 +382,61 @@ class Params(Strict):
                 node = node[part]
         return self
 
+    @model_validator(mode="after")
+    def _by_policy_entries(self) -> "Params":
+        for policy, learners in self.experiments.by_policy.items():
+            _check_policy_name(self, policy)
+            for method, own in learners.items():
+                _check_policy_own(self.training, f"experiments.by_policy.{policy}.{method}", method,
+                                  own)
+        return self
+
     def sweep_setting(self, sweep: str, value: float) -> "Params":
         """These params with one sweep's key set to `value` (validated like any override)."""
         return with_overrides(self, {self.sweeps[sweep].key: value})
+
+
+BUDGET_SCALE = "budget_scale"    # the one experiments.by_policy key that is not a training key
+
+
+def _check_policy_name(params: Params, policy: str) -> None:
+    """A policy is named as the setting it is trained on: `default` or `<sweep>_<value>`; with
+    experiments.policy_per uav_count only a sweep of scenario.n_uavs has policies of its own
+    (the other settings are played by the policy of their UAV count). A name of a policy the
+    profile does not train (say fig5_8 when fig5's values leave 8 out) applies to nothing."""
+    if policy == "default":
+        return
+    sweep, _, value = policy.partition("_")
+    own = {name for name, sw in params.sweeps.items()
+           if params.experiments.policy_per == "setting" or sw.key == "scenario.n_uavs"}
+    try:
+        ok = sweep in own and math.isfinite(float(value))
+    except ValueError:
+        ok = False
+    if not ok:
+        names = ", ".join(f"{n}_<value>" for n in sorted(own))
+        raise ValueError(f"experiments.by_policy.{policy}: unknown policy; allowed: default"
+                         f"{', ' + names if names else ''} (experiments.policy_per: "
+                         f"{params.experiments.policy_per})")
+
+
+def _check_policy_own(training: "Training", where: str, method: str, own: Mapping[str, Any]
+                      ) -> None:
+    """One learner's entry of a policy: training keys (validated as that learner's settings
+    with them applied) and budget_scale, a positive multiple."""
+    allowed = sorted([*(k for k in Training.model_fields if k != "by_method"), BUDGET_SCALE])
+    unknown = sorted(set(own) - set(allowed))
+    if unknown:
+        raise ValueError(f"{where}: unknown {unknown}; allowed: {allowed}")
+    scale = own.get(BUDGET_SCALE, 1.0)
+    if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not scale > 0:
+        raise ValueError(f"{where}.{BUDGET_SCALE}: must be a number greater than 0, got {scale!r}")
+    keys = {k: v for k, v in own.items() if k != BUDGET_SCALE}
+    try:
+        Training.model_validate({**training.for_method(method).model_dump(), **keys})
+    except ValidationError as exc:
+        e = exc.errors()[0]
+        raise ValueError(f"{where}.{'.'.join(str(x) for x in e['loc'])}: {e['msg']}") from None
 
 
 # --- loading and error messages --------------------------------------------------------------
@@ -476,18 +532,31 @@ def learner_params(params: Params, method: str) -> Params:
 
 def with_overrides(params: Params, overrides: Mapping[str, Any] | None = None) -> Params:
     """A copy of `params` with dotted-key overrides, e.g. {"scenario.n_uavs": 4}; validated.
-    A training key set here wins over a learner's own setting of it (training.by_method): the
-    override is what the caller asked every learner to train with."""
+    A training key set here wins over a learner's or a policy's own setting of it
+    (training.by_method, experiments.by_policy): the override is what the caller asked every
+    learner to train with."""
     if not overrides:
         return params
     raw = _apply_dotted(params.model_dump(mode="python"), overrides)
     keys = {k.split(".", 1)[1] for k in overrides
             if k.startswith("training.") and not k.startswith("training.by_method")}
-    by = raw.get("training", {}).get("by_method") if isinstance(raw.get("training"), dict) else None
-    for own in (by or {}).values():
-        for key in keys & set(own or {}):
-            del own[key]
+    if keys:
+        for own in _own_settings(raw):
+            for key in keys & set(own):
+                del own[key]
     return parse_params(raw)
+
+
+def _own_settings(raw: Mapping[str, Any]) -> list[dict]:
+    """Every learner's own settings in a raw params dict: training.by_method's entries and
+    experiments.by_policy's (those that are dicts; the rest is left to validation)."""
+    def section(name):
+        node = raw.get(name)
+        return node if isinstance(node, dict) else {}
+    found = list((section("training").get("by_method") or {}).values())
+    for learners in (section("experiments").get("by_policy") or {}).values():
+        found.extend((learners or {}).values() if isinstance(learners, dict) else ())
+    return [own for own in found if isinstance(own, dict)]
 
 
 def parse_overrides(items: list[str] | tuple[str, ...]) -> dict[str, Any]:

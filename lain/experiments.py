@@ -21,8 +21,8 @@ from pathlib import Path
 import yaml
 
 from lain.atomic import write_text
-from lain.config import (ConfigError, Params, Scenario, learner_params, load_params,
-                         with_overrides)
+from lain.config import (BUDGET_SCALE, ConfigError, Params, Scenario, learner_params,
+                         load_params, with_overrides)
 
 MODELS = Path("models")
 # What learning curves are drawn and judged on: the reward of the deterministic policy on the
@@ -145,7 +145,8 @@ def variant_params(params: Params, variant: str) -> Params:
     return with_overrides(params, {} if variant == FIG4_DEFAULT else fig4[variant].overrides)
 
 
-BUDGET_METHODS = ("happo", "dhappo")   # the budget study's learners (lain.marl.train.METHODS)
+LEARNERS = ("happo", "dhappo")         # the learned methods (lain.marl.train.METHODS)
+BUDGET_METHODS = LEARNERS              # the budget study's learners
 
 
 def _steps_per_update(params: Params, method: str) -> int:
@@ -175,25 +176,30 @@ def budget_params(params: Params, method: str) -> Params:
                           {"training.total_env_steps": last * _steps_per_update(params, method)})
 
 
-def policy_params(params: Params, policy: str) -> Params:
-    """Params of one policy's train runs: its setting's, for training.total_env_steps when it
-    is trained on that setting alone (times experiments.budget_scale_by_uavs of its number of
-    UAVs, if listed there), or experiments.shared_env_steps when it is trained over several (one
-    policy per UAV count: the six-UAV policy, over ten settings in turn)."""
+def policy_params(params: Params, policy: str, method: str) -> Params:
+    """Params of `method`'s train runs of one policy, as it trains: its setting's, for
+    training.total_env_steps when it is trained on that setting alone or
+    experiments.shared_env_steps when it is trained over several (one policy per UAV count: the
+    six-UAV policy, over ten settings in turn); the learner's own settings (training.by_method)
+    applied, then the policy's own for that learner (experiments.by_policy: its training keys,
+    then budget_scale times the env-steps)."""
     p = setting_params(params, policy)
     if len(policy_settings(params, policy)) > 1:
-        return with_overrides(p, {"training.total_env_steps": params.experiments.shared_env_steps})
-    scale = params.experiments.budget_scale_by_uavs.get(p.scenario.n_uavs, 1.0)
+        p = with_overrides(p, {"training.total_env_steps": params.experiments.shared_env_steps})
+    own = dict(params.experiments.by_policy.get(policy, {}).get(method, {}))
+    scale = own.pop(BUDGET_SCALE, 1.0)
+    p = learner_params(with_overrides(p, {f"training.{k}": v for k, v in own.items()}), method)
     if scale != 1.0:
         steps = max(1, round(p.training.total_env_steps * scale))
         p = with_overrides(p, {"training.total_env_steps": steps})
     return p
 
 
-def derived_params(params: Params) -> Params:
-    """Params of a run on the derived per-task features (the train_derived stage): the default
-    policy's, training.observation derived, for experiments.derived_env_steps env-steps."""
-    return with_overrides(policy_params(params, "default"),
+def derived_params(params: Params, method: str) -> Params:
+    """Params of `method`'s run on the derived per-task features (the train_derived stage): the
+    default policy's, training.observation derived, for experiments.derived_env_steps
+    env-steps."""
+    return with_overrides(policy_params(params, "default", method),
                           {"training.observation": "derived",
                            "training.total_env_steps": params.experiments.derived_env_steps})
 

@@ -291,16 +291,15 @@ def claims_markdown(profile: str, table: pd.DataFrame, flat: pd.DataFrame,
         + _qualitative_markdown(robustness, stability, diversity))
 
 
-def build(params: Params, profile: str, results_dir: str | Path = "results",
-          models_dir: str | Path = "models") -> Report:
-    """Everything the report stage writes, from results/ and the curves in models/."""
+def build(params: Params, profile: str, results_dir: str | Path = "results") -> Report:
+    """Everything the report stage writes, from results/ (the curves in results/curves)."""
     from lain.results import (budget_results, curve_groups, derived_results, diversity_results,
                               fig4_results, policy_curves, shifted_results, sweep_results)
     results = {s: sweep_results(params, s, results_dir) for s in params.sweeps}
-    curves, panels = curve_groups(params, models_dir)
+    curves, panels = curve_groups(params, results_dir)
     table = tb.claims_table(cl.sweep_claims(results)
                             + cl.curve_claims(curves, panels, fig4_results(results_dir)))
-    groups = policy_curves(params, models_dir)
+    groups = policy_curves(params, results_dir)
     shifted, diversity = shifted_results(results_dir), diversity_results(results_dir)
     qualitative = tb.claims_table(cl.dhappo_claims(results, shifted, groups, diversity))
     budget = tb.claims_table(cl.budget_claims(budget_results(results_dir)))

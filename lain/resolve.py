@@ -39,8 +39,9 @@ import yaml
 
 from lain.atomic import replace_dir
 from lain.config import ConfigError, Params, load_params
-from lain.experiments import (BUDGET_METHODS, budget_keep, budget_params, derived_params,
-                              fig4_runs, points, policies, policy_params, policy_settings, profile_content, setting_params, settings,
+from lain.experiments import (BUDGET_METHODS, LEARNERS, budget_keep, budget_params,
+                              derived_params, fig4_runs, points, policies, policy_params,
+                              policy_settings, profile_content, setting_params, settings,
                               training_scenarios, variant_params, write_profile)
 from lain.robustness import shift_names, shifted_params
 
@@ -60,9 +61,10 @@ def resolved_files(params: Params) -> dict[str, str]:
     for setting in settings(params):
         p = setting_params(params, setting).model_dump(mode="json")
         files[f"settings/{setting}.json"] = _dump({k: p[k] for k in ("scenario", "training")})
-    for policy in policies(params):
-        files[f"policies/{policy}.json"] = _dump(
-            _policy_record(params, policy, policy_params(params, policy)))
+    for method in LEARNERS:                   # what each learner's train stages of a policy read
+        for policy in policies(params):
+            files[f"policies/{method}/{policy}.json"] = _dump(
+                _policy_record(params, policy, policy_params(params, policy, method)))
     seeds = list(params.experiments.seeds)
     for run in fig4_runs(params):             # D-HAPPO on the default setting alone
         p = variant_params(params, run).model_dump(mode="json")
@@ -75,8 +77,9 @@ def resolved_files(params: Params) -> dict[str, str]:
              "keep": {str(u): s for u, s in budget_keep(params, m).items()}}
          for m in BUDGET_METHODS} | {"scenario": params.model_dump(mode="json")["scenario"],
                                      "seeds": seeds})
-    files["derived.json"] = _dump({**_policy_record(params, "default", derived_params(params)),
-                                   "seeds": seeds})
+    files["derived.json"] = _dump(
+        {m: _policy_record(params, "default", derived_params(params, m)) for m in LEARNERS}
+        | {"seeds": seeds})
     files.update({f"points/{name}.json": _dump(point) for name, point in points(params).items()})
     files["shifts.json"] = _dump(_shift_records(params))
     return files

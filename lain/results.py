@@ -1,5 +1,6 @@
-"""The runs read back: the training runs' validation curves (models/) and the evaluate stages'
-results (results/ CSVs), for the figures, the claims and the report.
+"""The runs read back: the training runs' validation curves (results/curves, the curves stage's
+copy of models/) and the evaluate stages' results (results/ CSVs), for the figures, the claims
+and the report; all of it tracked in git, so that a fresh clone reads the published run.
 
 Reading only: nothing here evaluates or trains, and nothing reaches the simulator or the
 learners, so the figure and report stages run none of them. The evaluate stages' runs are
@@ -13,12 +14,13 @@ from pathlib import Path
 import pandas as pd
 
 from lain.config import Params
-from lain.experiments import (BUDGET_METHODS, CURVE_Y, FIG4_DEFAULT, MODELS, fig4_runs, policies,
+from lain.experiments import (BUDGET_METHODS, CURVE_Y, FIG4_DEFAULT, fig4_runs, policies,
                               setting_name, variant_params)
 from lain.method_info import names
 from lain.outcomes import OUTCOMES
 
-# --- the runs' validation curves (models/), read back -----------------------------------------
+# --- the runs' validation curves (results/curves: models/ without the checkpoints) ----------
+CURVES = "curves"                  # under the results folder (lain.curves writes it)
 PANEL_KEY = {"activation": "activation", "actor_lr": "actor_lr", "hidden": "hidden",
              "latent_dim": "latent_dim"}
 # The learners trained at every policy, in lain.marl.train.METHODS' order (tests/test_methods.py
@@ -39,12 +41,12 @@ def _curves(folder: Path, seeds) -> list:
     return out
 
 
-def curve_groups(params: Params, models_dir: str | Path = MODELS):
+def curve_groups(params: Params, results_dir: str | Path = "results"):
     """Training curves over seeds at the default setting: {"happo": [...], "dhappo": [...],
-    "<learner>-derived": [...]} (models/<method>/default), and Fig. 4's runs by name ("default"
-    and the variants: models/fig4/<name>); and the Fig. 4 panels: {panel: {run: the value it
+    "<learner>-derived": [...]} (curves/<method>/default), and Fig. 4's runs by name ("default"
+    and the variants: curves/fig4/<name>); and the Fig. 4 panels: {panel: {run: the value it
     sets, e.g. "relu"}}, the default run first in every panel."""
-    models = Path(models_dir)
+    models = Path(results_dir) / CURVES
     seeds = params.experiments.seeds
     curves = {m: _curves(models / m / "default", seeds) for m in sorted(names("learned"))}
     panels: dict[str, dict[str, str]] = {p: {} for p in PANEL_KEY}
@@ -56,20 +58,20 @@ def curve_groups(params: Params, models_dir: str | Path = MODELS):
     return curves, panels
 
 
-def policy_curves(params: Params, models_dir: str | Path = MODELS
+def policy_curves(params: Params, results_dir: str | Path = "results"
                   ) -> dict[tuple[str, str], list]:
     """Every trained policy's validation curves over seeds: {(method, policy): [...]} for HAPPO
     and D-HAPPO and each policy of the profile (`default` first, then e.g. the Fig. 5
-    policies), from models/<method>/<policy>: what the budget check reads."""
-    models, seeds = Path(models_dir), params.experiments.seeds
+    policies), from curves/<method>/<policy>: what the budget check reads."""
+    models, seeds = Path(results_dir) / CURVES, params.experiments.seeds
     return {(m, pol): _curves(models / m / pol, seeds) for m in TRAINED
             for pol in policies(params)}
 
 
-def budget_curves(params: Params, models_dir: str | Path = MODELS) -> dict[str, list]:
+def budget_curves(params: Params, results_dir: str | Path = "results") -> dict[str, list]:
     """The budget study's validation curves over seeds, {method: [...]}, from
-    models/budget/<method>: each run's whole curve, to the largest factor."""
-    models, seeds = Path(models_dir), params.experiments.seeds
+    curves/budget/<method>: each run's whole curve, to the largest factor."""
+    models, seeds = Path(results_dir) / CURVES, params.experiments.seeds
     return {m: _curves(models / "budget" / m, seeds) for m in BUDGET_METHODS}
 
 
@@ -79,9 +81,9 @@ def _panel_value(run_params: Params, panel: str) -> str:
     return v if isinstance(v, str) else f"{v:g}"
 
 
-def fig4_groups(params: Params, models_dir: str | Path = MODELS) -> dict:
+def fig4_groups(params: Params, results_dir: str | Path = "results") -> dict:
     """{panel: {label: curves over seeds}}, labels being the varied value (e.g. "relu")."""
-    curves, panels = curve_groups(params, models_dir)
+    curves, panels = curve_groups(params, results_dir)
     return {panel: {label: curves[run] for run, label in members.items()}
             for panel, members in panels.items()}
 

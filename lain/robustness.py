@@ -81,7 +81,8 @@ def trained_scenarios(params: Params) -> dict[str, Scenario]:
             out[f"setting {setting!r} (policy {policy!r})"] = sc
     for run in fig4_runs(params):
         out[f"Fig. 4 run {run!r}"] = variant_params(params, run).scenario
-    out["the derived-feature runs' validation"] = derived_params(params).scenario
+    # a learner's own settings are training keys: its scenario is either learner's
+    out["the derived-feature runs' validation"] = derived_params(params, "happo").scenario
     return out
 
 

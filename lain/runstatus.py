@@ -3,10 +3,12 @@
 Two pieces, both read by `python -m lain.readme`, which writes the README's status paragraph:
 
 - the **run record**, `figures/run.json`: the dispatcher (`python -m lain.dispatch`, what
-  `make repro` runs) adds to it every time it finishes stages: the commit it ran from, the
-  profile, the machine, each sitting's start, end and wall time, each stage's seconds. A run
-  resumed in a later sitting from the same commit and profile adds a sitting; another commit or
-  profile starts a new record. It is committed with the run's dvc.lock and outputs.
+  `make repro` runs) adds to it every time it finishes a stage: the profile, and per sitting
+  (one dispatcher invocation) its commit, machine, start, end, wall time and the seconds of each
+  stage it ran. A stage run again in a later sitting, from this commit or another, moves there;
+  a sitting none of whose stages is left drops out. So the record is the run that made
+  dvc.lock's stages as they stand, over every sitting and commit that made them; another profile
+  starts a new record. It is committed with the run's dvc.lock and outputs.
 - the **status**: one `dvc status --json` against the committed dvc.lock, read as which stages
   a change of code, notebook, params, profile or tracked output has staled. An output that is
   only absent (a fresh clone's empty cache) stales nothing: `dvc pull` brings it back.
@@ -22,7 +24,7 @@ from pathlib import Path
 from lain import machine
 from lain.atomic import write_text
 
-__all__ = ["RECORD", "record_stage", "read_record", "dvc_status", "stale_stages",
+__all__ = ["RECORD", "record_stage", "read_record", "run_stages", "dvc_status", "stale_stages",
            "changed_paths", "locked_stages", "paragraph"]
 
 RECORD = Path("figures/run.json")
@@ -48,38 +50,62 @@ def _profile(root: Path) -> str | None:
         return None
 
 
+def _upgraded(rec: dict) -> dict:
+    """A record of the earlier form (one commit for the run, the stages' seconds apart from the
+    sittings) in this one: its stages given to its last sitting, which ran the last of them."""
+    if "stages" not in rec:
+        return rec
+    sittings = [{k: v for k, v in s.items() if k != "stages"} | {
+        "commit": rec.get("commit"), "dirty": rec.get("dirty", False), "stages": {}}
+        for s in rec.get("sittings") or []]
+    if sittings:
+        sittings[-1]["stages"] = dict(rec["stages"])
+    return {"profile": rec.get("profile"), "sittings": sittings}
+
+
 def read_record(root: str | Path = ".") -> dict | None:
     """figures/run.json, or None where there is none (or it does not parse)."""
     try:
-        return json.loads((Path(root) / RECORD).read_text())
+        rec = json.loads((Path(root) / RECORD).read_text())
     except (OSError, ValueError):
         return None
+    return _upgraded(rec) if isinstance(rec, dict) else None
 
 
 def record_stage(root: str | Path, started: datetime, wall_s: float, stage: str,
                  seconds: float, jobs: int) -> dict:
     """Add a stage the dispatcher just finished to figures/run.json, in the sitting that began at
-    `started` (written after every stage, so a sitting cut off keeps what it finished)."""
+    `started` (written after every stage, so a sitting cut off keeps what it finished); the
+    stage leaves any earlier sitting, and a sitting left without stages drops out."""
     root = Path(root)
     commit = _git(root, "rev-parse", "HEAD")
     dirty = bool(_git(root, "status", "--porcelain", "--", *SOURCES))
     profile = _profile(root)
     rec = read_record(root)
-    if not rec or (rec.get("commit"), rec.get("dirty"), rec.get("profile")) != (commit, dirty,
-                                                                                 profile):
-        rec = {"commit": commit, "dirty": dirty, "profile": profile, "sittings": [], "stages": {}}
+    if not rec or rec.get("profile") != profile:
+        rec = {"profile": profile, "sittings": []}
     began = started.astimezone(timezone.utc).isoformat(timespec="seconds")
-    sitting = next((s for s in rec["sittings"] if s["started"] == began), None)
+    sitting = next((s for s in rec["sittings"]
+                    if (s["started"], s.get("commit"), s.get("dirty")) == (began, commit, dirty)),
+                   None)
     if sitting is None:
-        sitting = {"started": began, "stages": 0, "jobs": jobs, "cpu": machine.cpu_model(),
-                   "cores": machine.cores()}
+        sitting = {"started": began, "commit": commit, "dirty": dirty, "jobs": jobs,
+                   "cpu": machine.cpu_model(), "cores": machine.cores(), "stages": {}}
         rec["sittings"].append(sitting)
+    for other in rec["sittings"]:
+        other["stages"].pop(stage, None)
+    sitting["stages"][stage] = round(seconds, 1)
     sitting.update(ended=datetime.now(timezone.utc).isoformat(timespec="seconds"),
-                   wall_s=round(wall_s, 1), stages=sitting["stages"] + 1)
-    rec["stages"][stage] = round(seconds, 1)
+                   wall_s=round(wall_s, 1))
+    rec["sittings"] = [s for s in rec["sittings"] if s["stages"]]
     (root / RECORD).parent.mkdir(parents=True, exist_ok=True)
     write_text(root / RECORD, json.dumps(rec, indent=1, sort_keys=True) + "\n")
     return rec
+
+
+def run_stages(rec: dict) -> dict[str, float]:
+    """{stage: seconds} over the record's sittings: each stage's last run."""
+    return {stage: sec for s in rec.get("sittings") or [] for stage, sec in s["stages"].items()}
 
 
 def dvc_status(root: str | Path = ".") -> dict:
@@ -145,25 +171,43 @@ def _duration(seconds: float) -> str:
     return f"{m // 60} h {m % 60} min" if m >= 60 else f"{m} min"
 
 
-def _run_words(rec: dict) -> str:
-    sit = rec.get("sittings") or []
-    commit = (rec.get("commit") or "an unknown commit")[:10]
-    dirty = " with uncommitted changes" if rec.get("dirty") else ""
+def _commits(sittings: list[dict]) -> str:
+    names = list(dict.fromkeys(f"`{(s.get('commit') or 'an unknown commit')[:10]}`"
+                               + (" with uncommitted changes" if s.get("dirty") else "")
+                               for s in sittings))
+    word = "commit" if len(names) == 1 else "commits"
+    return f"{word} {names[0] if len(names) == 1 else ', '.join(names[:-1]) + ' and ' + names[-1]}"
+
+
+def _run_words(rec: dict, locked: list[str] | None = None) -> str:
+    """The run in words: its commits, when, where, how many of dvc.lock's stages, dispatcher
+    wall time and stage time summed over every sitting that ran a stage dvc.lock still holds
+    (every sitting where there is no dvc.lock to read)."""
+    keep = set(locked) if locked else None
+    sit = [{**s, "stages": {k: v for k, v in s["stages"].items() if keep is None or k in keep}}
+           for s in rec.get("sittings") or []]
+    sit = [s for s in sit if s["stages"]]
     if not sit:
-        return f"the `{rec.get('profile')}` run of commit `{commit}`{dirty}"
-    first, last = sit[0], sit[-1]
+        return f"the `{rec.get('profile')}` run (its record names none of dvc.lock's stages)"
+    stages = run_stages({"sittings": sit})
     wall = sum(s["wall_s"] for s in sit)
     machines = sorted({f"{s['cpu']}, {s['cores']} cores, JOBS={s['jobs']}" for s in sit})
-    when = f"{first['started'][:16].replace('T', ' ')} to {last['ended'][:16].replace('T', ' ')} UTC"
+    when = (f"{min(s['started'] for s in sit)[:16].replace('T', ' ')} to "
+            f"{max(s['ended'] for s in sit)[:16].replace('T', ' ')} UTC")
     kinds: dict[str, float] = {}
-    for stage, sec in (rec.get("stages") or {}).items():
+    for stage, sec in stages.items():
         kinds[stage.split("@")[0]] = kinds.get(stage.split("@")[0], 0.0) + sec
     longest = ", ".join(f"{k} {_duration(v)}" for k, v in
                         sorted(kinds.items(), key=lambda kv: -kv[1])[:4])
-    return (f"the `{rec.get('profile')}` run of commit `{commit}`{dirty}, {when}, on "
-            f"{'; '.join(machines)}: {_duration(wall)} of dispatcher wall time in {len(sit)} "
-            f"sitting{'s' if len(sit) > 1 else ''} ({len(rec.get('stages') or {})} stages; "
-            f"stage time summed by kind, the longest: {longest})")
+    unrecorded = len(keep - set(stages)) if keep else 0
+    also = (f"; {unrecorded} more of dvc.lock's stages were run without a record"
+            if unrecorded else "")
+    n = len(stages)
+    return (f"the `{rec.get('profile')}` run of {_commits(sit)}, {when}, on "
+            f"{'; '.join(machines)}: {n} stage{'s' if n > 1 else ''} in {len(sit)} "
+            f"sitting{'s' if len(sit) > 1 else ''}, {_duration(wall)} of dispatcher wall time "
+            f"and {_duration(sum(stages.values()))} of stage time (summed by kind, the longest: "
+            f"{longest}){also}")
 
 
 def locked_stages(root: str | Path = ".") -> list[str]:
@@ -175,7 +219,7 @@ def locked_stages(root: str | Path = ".") -> list[str]:
         return []
 
 
-def _shown(paths: list[str], most: int = 6) -> str:
+def _shown(paths: list[str], most: int = 3) -> str:
     """The changed paths in words: a directory only where none of its files is named; past
     `most` files of one top folder, a count."""
     if not paths:
@@ -196,7 +240,8 @@ def paragraph(status: dict, record: dict | None, locked: list[str],
               block_profile: str | None = None) -> str:
     """The README's status paragraph for this `dvc status`, run record and dvc.lock size."""
     stale, paths = stale_stages(status), changed_paths(status)
-    which = _run_words(record) if record else "an earlier commit's run (it left no run record)"
+    which = (_run_words(record, locked) if record
+             else "an earlier commit's run (it left no run record)")
     profile = record.get("profile") if record else None
     block = ""
     if block_profile and block_profile != profile:

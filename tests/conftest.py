@@ -166,9 +166,13 @@ def dispatch(cwd: Path, *args: str) -> subprocess.CompletedProcess:
 def copy_project(work: Path, src: Path = ROOT) -> Path:
     """The project's tracked and new files (as listed in ROOT) copied from `src` into `work`,
     with their times (DVC and numba's cache index go by them), and numba's compiled kernels
-    (valid for sources of the same size and time: see pytest_sessionstart)."""
+    (valid for sources of the same size and time: see pytest_sessionstart). From a build
+    (`src` not ROOT), its results/ too: git tracks them as it does the figures, so a clone of
+    a commit holding that run has them."""
     kernels = [str(p.relative_to(src)) for p in (src / "lain").rglob("__pycache__/*.nb[ic]")]
-    for f in _project_files() + kernels:
+    results = ([str(p.relative_to(src)) for p in (src / "results").rglob("*") if p.is_file()]
+               if src != ROOT else [])
+    for f in dict.fromkeys(_project_files() + kernels + results):
         if (src / f).is_file():
             (work / f).parent.mkdir(parents=True, exist_ok=True)
             shutil.copy2(src / f, work / f)
@@ -180,6 +184,7 @@ def scratch_copy(work: Path, edit=None) -> Path:
     -> text) rewrites params.yaml first."""
     copy_project(work)
     shutil.rmtree(work / "figures", ignore_errors=True)
+    shutil.rmtree(work / "results", ignore_errors=True)    # the committed run's, like figures/
     (work / "dvc.lock").unlink(missing_ok=True)          # the committed lock is the default run's
     if edit:
         params = work / "params.yaml"
@@ -341,7 +346,8 @@ def stage_reference(tmp_path_factory):
     folder = tmp_path_factory.mktemp("stage-reference")
     (folder / "params.yaml").write_text(longer_stage((ROOT / "params.yaml").read_text()))
     smoke = load_params(folder / "params.yaml", profile="smoke")
-    params, scenarios = policy_params(smoke, "default"), training_scenarios(smoke, "default")
+    params = policy_params(smoke, "default", "happo")
+    scenarios = training_scenarios(smoke, "default")
     assert params.training.total_env_steps == STAGE_UPDATES * UPDATE_STEPS
     assert params.training.total_env_steps // (params.training.n_envs * params.scenario.slots) \
         == STAGE_UPDATES and params.training.checkpoint_every_updates == 1

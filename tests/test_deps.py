@@ -64,16 +64,24 @@ def test_training_runs_none_of_the_evaluation():
     assert "lain/results.py" in walked["fig"] and "lain/evaluate.py" not in walked["fig"]
 
 
-def test_no_stage_depends_on_a_folder_git_tracks_files_in():
-    """A folder dep with a tracked file in it (results/ and its .gitignore) is never what the
-    stages wrote: a fresh clone's `dvc status` would count it as changed."""
+def test_no_stage_depends_on_a_folder_git_tracks_other_files_in():
+    """A folder dep may hold tracked files only where they are what a stage wrote (the
+    published results, tracked as the figures are: outs dvc.lock records); any other tracked
+    file in it (say a .gitignore) is not, and a fresh clone's `dvc status` would count the
+    folder as changed."""
     tracked = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True)
     if tracked.returncode:
         pytest.skip("not a git checkout")
     files = tracked.stdout.split()
+    lock = ROOT / "dvc.lock"
+    stages = yaml.safe_load(lock.read_text()).get("stages", {}) if lock.exists() else {}
+    written = [o["path"].rstrip("/") for st in stages.values() for o in st.get("outs", [])]
+
+    def stage_wrote(f):
+        return any(f == o or f.startswith(o + "/") for o in written)
     for name, stage in yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"].items():
         for d in stage.get("do", stage).get("deps", []):
-            inside = [f for f in files if f.startswith(d.rstrip("/") + "/")]
+            inside = [f for f in files if f.startswith(d.rstrip("/") + "/") and not stage_wrote(f)]
             assert not inside, f"stage {name}: dep {d} holds tracked files ({inside[:3]})"
 
 

@@ -12,7 +12,7 @@ import pytest
 import yaml
 
 from lain import dispatch
-from conftest import _dvc, changed_stages, dvc_object, lock_md5, lock_outs, ran_stages
+from conftest import _dvc, changed_stages, lock_outs, ran_stages
 from conftest import dispatch as _dispatch
 
 
@@ -114,8 +114,8 @@ def test_dispatch_runs_every_stage_once(smoke_build):
     assert smoke_build.log.startswith(f"{len(lock)} of {len(lock)} stages to run")
     assert "dvc status: up to date" in smoke_build.log
     record = json.loads((smoke_build.path / "figures" / "run.json").read_text())
-    assert sorted(record["stages"]) == sorted(lock)                  # the run record has each
-    assert [s["stages"] for s in record["sittings"]] == [len(lock)]  # stage, in one sitting
+    assert [sorted(s["stages"]) for s in record["sittings"]] == [sorted(lock)]  # the run record
+    # has each stage, in one sitting
     assert record["profile"] == "smoke" and record["sittings"][0]["jobs"] == 2
 
 
@@ -139,10 +139,9 @@ def test_plain_dvc_repro_gives_the_dispatchers_outputs_byte_for_byte(smoke, smok
     for out in CHAIN_OUTS:
         path = smoke / out
         shutil.rmtree(path) if path.is_dir() else path.unlink()
-    dvc_object(smoke / ".dvc" / "cache",
-               lock_md5(smoke, "evaluate@fig5-2", "results/fig5/fig5_2.csv")).unlink()
-    shutil.rmtree(smoke / ".dvc" / "cache" / "runs")
-    assert changed_stages(smoke) == CHAIN | {"report"}   # report reads results/: unchanged
+    shutil.rmtree(smoke / ".dvc" / "cache" / "runs")      # results are not cached: no object
+    # report and curves read results/ and models/happo: unchanged once the chain is rebuilt
+    assert changed_stages(smoke) == CHAIN | {"report", "curves"}
     #                                                      once the chain is rebuilt
     run = _dvc(smoke, "repro")
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]

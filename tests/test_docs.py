@@ -55,10 +55,10 @@ def fig4_values(profile: str, panel: str) -> list:
     return [own] + [v.overrides[f"training.{panel}"] for v in variants if v.panel == panel]
 
 
-def budget_at(n_uavs: int) -> float:
-    """Env-steps of a run trained alone on n_uavs UAVs."""
-    scale = OURS.experiments.budget_scale_by_uavs.get(n_uavs, 1.0)
-    return OURS.training.total_env_steps * scale
+def budget_at(n_uavs: int, method: str = "happo") -> float:
+    """Env-steps of `method`'s Fig. 5 policy on n_uavs UAVs (trained alone on its setting)."""
+    from lain.experiments import policy_params
+    return policy_params(OURS, f"fig5_{n_uavs}", method).training.total_env_steps
 
 
 # (phrase in docs/model.md, the params key it quotes, or a function giving the value)

@@ -41,13 +41,14 @@ def _push(work: Path, remote: Path) -> None:
 
 def test_pushed_models_pull_into_a_fresh_clone_and_nothing_retrains(smoke, tmp_path):
     _push(smoke, tmp_path / "remote")
-    # what a fresh git clone of A has: the tracked files (dvc.lock, the figures and .dvc/config,
-    # the remote included), no cache, models, results or executed notebooks
+    # what a fresh git clone of A has: the tracked files (dvc.lock, the figures, the results
+    # and curves, .dvc/config with the remote), no cache, models or executed notebooks
     clone = copy_project(tmp_path / "clone", src=smoke)
     assert (clone / "dvc.lock").read_text() == (smoke / "dvc.lock").read_text()
     assert "shared" in (clone / ".dvc" / "config").read_text()
-    for absent in (".dvc/cache", "models", "runs/resolved", "results/fig7", "runs/fig7.ipynb"):
+    for absent in (".dvc/cache", "models", "runs/resolved", "runs/fig7.ipynb"):
         assert not (clone / absent).exists(), absent
+    assert (clone / "results" / "fig7").is_dir() and (clone / "results" / "curves").is_dir()
     assert "changed outs" in _dvc(clone, "status").stdout
     pull = _dvc(clone, "pull")
     assert pull.returncode == 0, pull.stdout[-2000:] + pull.stderr[-2000:]
@@ -66,7 +67,7 @@ def test_a_partly_pushed_remote_pulls_what_it_has_and_repro_reruns_only_the_rest
         smoke, smoke_build, tmp_path):
     """A `dvc push` cut off part way leaves some objects out of the remote: here the checkpoint
     of one train stage's model folder (its curve.csv and folder listing did arrive) and one
-    evaluate point's results. A fresh clone's `dvc pull` fetches the rest and says what failed
+    evaluate point's executed notebook (its results are in git). A fresh clone's `dvc pull` fetches the rest and says what failed
     (and, failing, checks nothing out); `dvc checkout` puts what arrived in place and names the
     outputs it lacks; `dvc repro` then reruns exactly those two stages (training is
     deterministic, so the model and results come back byte for byte and nothing downstream
@@ -77,7 +78,7 @@ def test_a_partly_pushed_remote_pulls_what_it_has_and_repro_reruns_only_the_rest
     assert model.endswith(".dir")                             # the folder's listing
     listing = json.loads(dvc_object(remote, model).read_text())
     ckpt = next(e["md5"] for e in listing if e["relpath"] == "checkpoint.pt")
-    for md5 in (ckpt, lock_md5(smoke, "evaluate@fig6-1.1", "results/fig6/fig6_1.1.csv")):
+    for md5 in (ckpt, lock_md5(smoke, "evaluate@fig6-1.1", "runs/evaluate/fig6-1.1.ipynb")):
         dvc_object(remote, md5).unlink()
 
     clone = copy_project(tmp_path / "clone", src=smoke)
@@ -90,9 +91,9 @@ def test_a_partly_pushed_remote_pulls_what_it_has_and_repro_reruns_only_the_rest
     said = checkout.stdout + checkout.stderr
     assert "Checkout failed for following targets:\n" in said, said[-3000:]
     named = said.split("Checkout failed for following targets:\n")[1].split("Is your cache")[0]
-    assert set(named.split()) == {"models/happo/fig5_2/0", "results/fig6/fig6_1.1.csv"}, said
+    assert set(named.split()) == {"models/happo/fig5_2/0", "runs/evaluate/fig6-1.1.ipynb"}, said
     assert (clone / "models/dhappo/fig5_2/0/checkpoint.pt").is_file()
-    assert not (clone / "results/fig6/fig6_1.1.csv").exists()
+    assert not (clone / "runs/evaluate/fig6-1.1.ipynb").exists()
 
     repro = _dvc(clone, "repro")
     assert repro.returncode == 0, repro.stdout[-3000:] + repro.stderr[-3000:]

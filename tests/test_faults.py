@@ -1,7 +1,9 @@
 """Faults a user meets, on the smoke pipeline (tests/conftest.py): the disk filling up under a
 train stage, and a damaged file in the workspace or in DVC's cache. (A partly pushed remote:
 tests/test_dvc_workflow.py; each writer on a full disk: tests/test_atomic.py.)"""
+import json
 import os
+import shutil
 import subprocess
 import time
 from pathlib import Path
@@ -87,20 +89,25 @@ def test_a_results_file_with_a_changed_byte_is_restored_before_a_figure_reads_it
 
 
 def test_a_damaged_file_in_the_cache_is_not_checked_out_into_a_figure(smoke, smoke_build):
-    """The cache's copy of a results file damaged and the workspace's removed: DVC checks the
-    object against its name before using it (here to restore the evaluate stage from its run
-    cache), finds it damaged, reruns the stage and stores a good copy."""
-    csv = "results/fig7/fig7_18000000.csv"
-    obj = dvc_object(smoke / ".dvc" / "cache", lock_md5(smoke, "evaluate@fig7-18000000", csv))
+    """The cache's copy of a cached output damaged and the workspace's removed (here a file of
+    the params stage's runs/resolved, which every stage reads; the results are in git, not the
+    cache): DVC checks the object against its name before using it (to restore the stage from
+    its run cache), finds it damaged, reruns the stage and stores a good copy; what reads it
+    is unchanged and does not rerun."""
+    rel = "runs/resolved/points/fig7-18000000.json"
+    listing = json.loads(dvc_object(smoke / ".dvc" / "cache",
+                                    lock_md5(smoke, "params", "runs/resolved")).read_text())
+    md5 = next(e["md5"] for e in listing if e["relpath"] == "points/fig7-18000000.json")
+    obj = dvc_object(smoke / ".dvc" / "cache", md5)
     _flip_a_byte(obj)
-    (smoke / csv).unlink()
-    assert "evaluate@fig7-18000000" in changed_stages(smoke)
+    shutil.rmtree(smoke / "runs" / "resolved")
+    assert "params" in changed_stages(smoke)
     run = _dvc(smoke, "repro")
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
-    assert "evaluate@fig7-18000000" in ran_stages(run.stdout)
-    assert "fig@fig7" not in ran_stages(run.stdout)
+    assert "params" in ran_stages(run.stdout)
+    assert "evaluate@fig7-18000000" not in ran_stages(run.stdout)
     assert _outputs(smoke) == _outputs(smoke_build.path)
-    assert sha(obj) == sha(smoke_build.path / csv)
+    assert sha(obj) == sha(smoke_build.path / rel)
 
 
 def test_a_truncated_checkpoint_reruns_its_train_stage(smoke, smoke_build):

@@ -136,3 +136,43 @@ def test_a_sweep_without_results_draws_empty_and_reads_as_missing(params, tmp_pa
     plt.close(losses)
     assert shares.empty and df.groupby(["method", "x"])[list(plots.METRICS)].mean().empty
     assert {c.verdict for c in claims.sweep_claims({"fig6": df})} == {"not comparable"}
+
+
+@pytest.mark.parametrize("stage", ["fig", "fig4", "budget", "report"])
+def test_drawing_and_reporting_read_the_published_results_not_the_checkpoints(stage):
+    """What the figure and report stages read is under results/, which git tracks (the curves
+    too: results/curves), so that a fresh clone without the checkpoints draws the run."""
+    import yaml
+
+    from lain import deps
+    body = yaml.safe_load((deps.ROOT / "dvc.yaml").read_text())["stages"][stage]
+    read = [d for d in body.get("do", body)["deps"] if not d.startswith(("lain/", "notebooks/"))]
+    assert not [d for d in read if d.startswith("models")], read
+    assert all(d.startswith(("results/", "runs/resolved/")) for d in read), read
+
+
+def test_the_curves_are_published_without_the_checkpoints(tmp_path):
+    """lain.curves copies every run's curve.csv, in models/' layout, and nothing else; a
+    folder being written (hidden) is left out, and the output is replaced as a whole."""
+    from lain.curves import publish_curves
+    from lain.results import budget_curves
+    models, out = tmp_path / "models", tmp_path / "results" / "curves"
+    runs = {"happo/default/0": "update,env_steps,val_episode_reward\n0,0,1.5\n",
+            "budget/dhappo/1": "update,env_steps,val_episode_reward\n0,0,2.5\n1,300,3.0\n"}
+    for run, text in runs.items():
+        (models / run).mkdir(parents=True)
+        (models / run / "curve.csv").write_text(text)
+        (models / run / "checkpoint.pt").write_bytes(b"\0" * 64)
+    (models / "happo" / "default" / ".1.tmp").mkdir()
+    (models / "happo" / "default" / ".1.tmp" / "curve.csv").write_text("half")
+    (out / "stale").mkdir(parents=True)
+    (out / "stale" / "curve.csv").write_text("from an earlier run")
+    written = publish_curves(models, out)
+    assert written == {f"{run}/curve.csv": text for run, text in sorted(runs.items())}
+    assert sorted(p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file()) == \
+        sorted(written)
+    from lain.config import load_params
+    smoke = load_params("params.yaml", profile="smoke")
+    seeds = list(smoke.experiments.seeds)
+    curves = budget_curves(smoke, tmp_path / "results")       # read back as lain.results does
+    assert [c.attrs["seed"] for c in curves["dhappo"]] == [1] * (1 in seeds)

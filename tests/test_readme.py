@@ -1,5 +1,5 @@
 """The README: its Python quickstart runs as written, and its results block is the generated
-figures/results.md (and, where results/ and models/ are here, what they say)."""
+figures/results.md (and, where results/ is here, what it says)."""
 import re
 from pathlib import Path
 
@@ -39,17 +39,18 @@ def _locked_profile() -> str:
     return re.search(r"-p profile (\S+)", cmd).group(1)
 
 
-def test_generated_files_are_what_results_and_models_say():
-    """Only where the pipeline's outputs are here (`dvc pull` or `make repro`): a fresh clone
-    has figures/ but not results/ or models/, and the test above is what it can check."""
+def test_generated_files_are_what_the_published_results_say():
+    """Where the run's results are here: committed with it (results/, the curves in
+    results/curves, tracked in git), so a fresh clone rebuilds the claims and the README's
+    block from them, without the checkpoints."""
     from lain.config import load_params
     profile = _locked_profile()
     params = load_params(ROOT / "params.yaml", profile=profile)
-    needed = [ROOT / "results" / s for s in params.sweeps] + [ROOT / "models" / "dhappo"]
+    needed = [ROOT / "results" / s for s in params.sweeps] + [ROOT / "results" / "curves"]
     if not all(p.exists() for p in needed):
-        pytest.skip("results/ and models/ are not here: the README's block is compared with "
-                    "figures/results.md only")
-    report = readme.build(params, profile, ROOT / "results", ROOT / "models")
+        pytest.skip("results/ is not here (no run published since it was tracked): the "
+                    "README's block is compared with figures/results.md only")
+    report = readme.build(params, profile, ROOT / "results")
     assert report.block == (ROOT / readme.BLOCK).read_text()
     assert report.claims_md == (ROOT / "figures" / "claims.md").read_text()
 

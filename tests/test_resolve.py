@@ -30,9 +30,11 @@ def test_every_setting_variant_and_point_has_its_file(params):
     assert json.loads(files["points/fig5-2.json"])["policy"] == "fig5_2"
     # one policy per UAV count: five trained settings; the six-UAV one over ten scenarios
     assert params.experiments.policy_per == "uav_count"
+    # one record per learner and policy: what that learner's train stages of it read
     assert sorted(k for k in files if k.startswith("policies/")) == [
-        f"policies/{p}.json" for p in ("default", "fig5_10", "fig5_2", "fig5_4", "fig5_8")]
-    six = json.loads(files["policies/default.json"])
+        f"policies/{m}/{p}.json" for m in ("dhappo", "happo")
+        for p in ("default", "fig5_10", "fig5_2", "fig5_4", "fig5_8")]
+    six = json.loads(files["policies/dhappo/default.json"])
     assert six["settings"][0] == "default" and len(six["settings"]) == 10
     assert {sc["channel"]["bandwidth_hz"] for sc in six["training_scenarios"]} == \
         {2e6, 6e6, 1e7, 1.4e7, 1.8e7}
@@ -47,16 +49,24 @@ def test_every_setting_variant_and_point_has_its_file(params):
     base = json.loads(files["variants/default.json"])
     assert base["training"] == {**variant["training"], "hidden": params.training.hidden}
     derived = json.loads(files["derived.json"])
-    assert derived["training_scenarios"] == six["training_scenarios"]
-    assert derived["training"]["observation"] == "derived"
-    assert derived["training"]["total_env_steps"] == params.experiments.derived_env_steps
-    two = json.loads(files["policies/fig5_2.json"])
-    assert two["settings"] == ["fig5_2"] and two["training_scenarios"] == [two["scenario"]]
-    assert two["training"]["total_env_steps"] == params.training.total_env_steps  # one setting
-    # a policy alone on a count listed in experiments.budget_scale_by_uavs: its multiple
-    for n, scale in params.experiments.budget_scale_by_uavs.items():
-        mine = json.loads(files[f"policies/fig5_{n}.json"])
-        assert mine["training"]["total_env_steps"] == round(params.training.total_env_steps * scale)
+    assert derived["seeds"] == list(params.experiments.seeds)
+    for m in ("happo", "dhappo"):
+        assert derived[m]["training_scenarios"] == six["training_scenarios"]
+        assert derived[m]["training"]["observation"] == "derived"
+        assert derived[m]["training"]["total_env_steps"] == params.experiments.derived_env_steps
+        two = json.loads(files[f"policies/{m}/fig5_2.json"])
+        assert two["settings"] == ["fig5_2"] and two["training_scenarios"] == [two["scenario"]]
+        assert two["training"]["total_env_steps"] == params.training.total_env_steps  # one setting
+        # the record is what the learner trains with: its own settings applied
+        assert two["training"]["by_method"] == {}
+        assert two["training"]["actor_lr"] == \
+            params.training.by_method.get(m, {}).get("actor_lr", params.training.actor_lr)
+        # a policy with a budget_scale of its own for this learner: that multiple
+        for policy, learners in params.experiments.by_policy.items():
+            scale = learners.get(m, {}).get("budget_scale", 1.0)
+            mine = json.loads(files[f"policies/{m}/{policy}.json"])
+            assert mine["training"]["total_env_steps"] == \
+                round(params.training.total_env_steps * scale)
     assert "profiles" not in json.loads(files["params.json"])
 
 
@@ -70,10 +80,21 @@ def test_changing_one_sweep_value_changes_only_its_files(params):
     own = {"params.json", "sweeps/fig6.json", "settings/fig6_1.1.json", "settings/fig6_1.3.json",
            "points/fig6-1.1.json", "points/fig6-1.3.json"}
     per_setting = with_overrides(params, {"experiments.policy_per": "setting"})
-    assert changed_by(per_setting) == own | {"policies/fig6_1.1.json", "policies/fig6_1.3.json"}
+    records = {f"policies/{m}/{s}.json"
+               for m in ("happo", "dhappo") for s in ("fig6_1.1", "fig6_1.3")}
+    assert changed_by(per_setting) == own | records
     # per UAV count the six-UAV policy trains over the task sizes, and the runs on the derived
     # features train like it; Fig. 4 trains on the default setting alone: unchanged
-    assert changed_by(params) == own | {"policies/default.json", "derived.json"}
+    assert changed_by(params) == own | {"policies/happo/default.json",
+                                        "policies/dhappo/default.json", "derived.json"}
+
+
+def test_a_policys_own_setting_reaches_only_its_learners_record(params):
+    before = resolved_files(params)
+    after = resolved_files(with_overrides(params, {"experiments.by_policy": {
+        **params.experiments.by_policy, "fig5_4": {"dhappo": {"entropy_coef": 0.02}}}}))
+    changed = {k for k in before if before[k] != after[k]}
+    assert changed == {"params.json", "sections/experiments.json", "policies/dhappo/fig5_4.json"}
 
 
 def test_a_training_change_reaches_every_run_but_no_point(params):
@@ -133,14 +154,56 @@ def test_a_stale_profile_yaml_is_rewritten_and_stops_before_writing(tmp_path, ca
         main(["smoke", "out", "--profile-file"])
 
 
-def test_budget_scale_applies_to_a_policy_trained_alone_on_its_uav_count(params):
+def test_a_policys_own_settings_apply_to_its_learner_and_win_over_the_learners(params):
     from lain.experiments import policy_params
-    p = with_overrides(params, {"experiments.budget_scale_by_uavs": {8: 1.5, 6: 3.0}})
+    p = with_overrides(params, {"experiments.by_policy": {
+        "fig5_8": {"dhappo": {"budget_scale": 1.5, "credit": "agent", "entropy_coef": 0.02}},
+        "default": {"happo": {"actor_lr": 3e-3}}}})
     base = params.training.total_env_steps
-    assert policy_params(p, "fig5_8").training.total_env_steps == round(1.5 * base)
-    assert policy_params(p, "fig5_4").training.total_env_steps == base        # not listed
-    # the six-UAV policy is trained over several settings: shared_env_steps, never scaled
-    assert policy_params(p, "default").training.total_env_steps == \
-        params.experiments.shared_env_steps
-    with pytest.raises(ConfigError, match="budget_scale_by_uavs"):
-        with_overrides(params, {"experiments.budget_scale_by_uavs": {8: 0}})
+    d8, h8 = policy_params(p, "fig5_8", "dhappo"), policy_params(p, "fig5_8", "happo")
+    assert d8.training.total_env_steps == round(1.5 * base)
+    assert d8.training.credit == "agent"                  # over D-HAPPO's own (by_method: team)
+    assert d8.training.entropy_coef == 0.02 and d8.training.by_method == {}
+    assert h8.training.total_env_steps == base and h8.training.entropy_coef == 0.01
+    assert policy_params(p, "fig5_4", "dhappo").training.total_env_steps == base   # not listed
+    assert policy_params(p, "fig5_4", "dhappo").training.credit == "team"          # its own
+    # the six-UAV policy is trained over several settings: shared_env_steps, times its scale
+    six = policy_params(p, "default", "happo")
+    assert six.training.total_env_steps == params.experiments.shared_env_steps
+    assert six.training.actor_lr == 3e-3
+    # a training key given as an override wins over the policy's own setting of it
+    q = with_overrides(p, {"training.credit": "team"})
+    assert policy_params(q, "fig5_8", "dhappo").training.credit == "team"
+    assert policy_params(q, "fig5_8", "dhappo").training.total_env_steps == round(1.5 * base)
+
+
+@pytest.mark.parametrize("entry, message", [
+    ({"fig5_9x": {}}, r"experiments\.by_policy\.fig5_9x: unknown policy; allowed: default, "
+                      r"fig5_<value>"),
+    # with one policy per UAV count a task-size setting is played, not trained
+    ({"fig6_0.3": {}}, r"experiments\.by_policy\.fig6_0\.3: unknown policy"),
+    ({"uavs8": {}}, r"experiments\.by_policy\.uavs8: unknown policy"),
+    ({"fig5_8": {"ppo": {}}}, r"experiments\.by_policy\.fig5_8.*'happo' or 'dhappo'"),
+    ({"fig5_8": {"happo": {"credt": "team"}}},
+     r"experiments\.by_policy\.fig5_8\.happo: unknown \['credt'\]; allowed: .*budget_scale"),
+    ({"fig5_8": {"happo": {"credit": "teams"}}}, r"experiments\.by_policy\.fig5_8\.happo\.credit"),
+    ({"fig5_8": {"happo": {"budget_scale": 0}}},
+     r"experiments\.by_policy\.fig5_8\.happo\.budget_scale: must be a number greater than 0"),
+    ({"fig5_8": {"dhappo": {"by_method": {}}}}, r"unknown \['by_method'\]"),
+])
+def test_a_policys_own_settings_are_refused_by_name(params, entry, message):
+    with pytest.raises(ConfigError, match=message):
+        with_overrides(params, {"experiments.by_policy": entry})
+
+
+def test_policy_names_follow_the_profiles_policy_per(params):
+    # one policy per setting: a task-size setting trains a policy of its own
+    own = {"fig6_0.3": {"happo": {"credit": "team"}}}
+    p = with_overrides(params, {"experiments.policy_per": "setting", "experiments.by_policy": own})
+    from lain.experiments import policy_params
+    assert policy_params(p, "fig6_0.3", "happo").training.credit == "team"
+    # the removed key is refused by name
+    with pytest.raises(ConfigError, match="budget_scale_by_uavs: unknown key"):
+        with_overrides(params, {"experiments.budget_scale_by_uavs": {8: 2.0}})
+
+

@@ -7,8 +7,6 @@ import sys
 from datetime import datetime, timezone
 from pathlib import Path
 
-import pytest
-
 from lain import readme, runstatus
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -33,13 +31,14 @@ CHANGED = {
     "report": [{"changed deps": {"results": "modified"}},
                {"changed outs": {"figures/claims.md": "modified"}}],
 }
-RECORD = {"commit": "0123456789abcdef", "dirty": False, "profile": "default",
-          "stages": {"train@happo-default-0": 3000.0, "train@happo-default-1": 1200.0,
-                     "evaluate@fig5-2": 60.0},
-          "sittings": [{"started": "2026-12-22T07:00:00+00:00", "ended": "2026-12-22T08:00:00+00:00",
-                        "wall_s": 3600.0, "jobs": 2, "stages": 2, "cpu": "AMD EPYC", "cores": 2},
-                       {"started": "2026-12-23T07:00:00+00:00", "ended": "2026-12-23T07:30:00+00:00",
-                        "wall_s": 1500.0, "jobs": 2, "stages": 1, "cpu": "AMD EPYC", "cores": 2}]}
+RECORD = {"profile": "default", "sittings": [
+    {"commit": "0123456789abcdef", "dirty": False, "started": "2026-12-22T07:00:00+00:00",
+     "ended": "2026-12-22T08:00:00+00:00", "wall_s": 3600.0, "jobs": 2, "cpu": "AMD EPYC",
+     "cores": 2, "stages": {"train@happo-default-0": 3000.0, "train@happo-default-1": 1200.0}},
+    {"commit": "0123456789abcdef", "dirty": False, "started": "2026-12-23T07:00:00+00:00",
+     "ended": "2026-12-23T07:30:00+00:00", "wall_s": 1500.0, "jobs": 2, "cpu": "AMD EPYC",
+     "cores": 2, "stages": {"evaluate@fig5-2": 60.0}}]}
+LOCKED = ["evaluate@fig5-2", "train@happo-default-0", "train@happo-default-1"]
 
 
 def test_an_absent_output_stales_nothing_and_a_change_does():
@@ -51,15 +50,33 @@ def test_an_absent_output_stales_nothing_and_a_change_does():
 
 
 def test_the_paragraph_of_this_codes_run_names_the_run():
-    text = runstatus.paragraph(ABSENT_ONLY, RECORD, ["fig@fig5", "train@happo-default-0"])
+    text = runstatus.paragraph(ABSENT_ONLY, RECORD, LOCKED)
     assert text.startswith("The results below are this code's run: the `default` run of "
-                           "commit `0123456789`")
+                           "commit `0123456789`, ")
     assert "2026-12-22 07:00 to 2026-12-23 07:30 UTC" in text
     assert "AMD EPYC, 2 cores, JOBS=2" in text
-    assert "1 h 25 min of dispatcher wall time in 2 sittings" in text    # 3600 s + 1500 s
-    assert "(3 stages; stage time summed by kind, the longest: train 1 h 10 min, " \
-           "evaluate 1 min)" in text                                     # 4200 s; 60 s
+    assert ("3 stages in 2 sittings, 1 h 25 min of dispatcher wall time "    # 3600 s + 1500 s
+            "and 1 h 11 min of stage time (summed by kind, the longest: train 1 h 10 min, "
+            "evaluate 1 min)") in text                                      # 4200 s; 60 s
     assert "finds no stage changed" in text and "not this code's" not in text
+    assert "without a record" not in text
+
+
+def test_the_paragraph_counts_every_sitting_and_commit_that_made_dvc_lock():
+    # a partial rerun from a later commit adds to the run: its sitting and commit join it
+    later = {"commit": "fedcba9876543210", "dirty": False, "started": "2026-12-24T07:00:00+00:00",
+             "ended": "2026-12-24T07:10:00+00:00", "wall_s": 600.0, "jobs": 1, "cpu": "AMD EPYC",
+             "cores": 2, "stages": {"report": 30.0}}
+    rec = {**RECORD, "sittings": RECORD["sittings"] + [later]}
+    text = runstatus.paragraph(ABSENT_ONLY, rec, LOCKED + ["report", "table2"])
+    assert "the `default` run of commits `0123456789` and `fedcba9876`, " in text
+    assert "2026-12-22 07:00 to 2026-12-24 07:10 UTC" in text
+    assert "AMD EPYC, 2 cores, JOBS=1; AMD EPYC, 2 cores, JOBS=2" in text
+    assert "4 stages in 3 sittings, 1 h 35 min of dispatcher wall time" in text
+    assert "; 1 more of dvc.lock's stages were run without a record" in text   # table2
+    # a sitting whose stages dvc.lock no longer holds does not count
+    text = runstatus.paragraph(ABSENT_ONLY, rec, ["report"])
+    assert "of commit `fedcba9876`, 2026-12-24 07:00" in text and "1 stage in 1 sitting," in text
 
 
 def test_the_paragraph_of_a_stale_run_says_what_changed_and_how_much_it_stales():
@@ -84,7 +101,7 @@ def _git(cwd: Path, *args: str) -> None:
                    check=True, capture_output=True)
 
 
-def test_the_record_adds_stages_to_a_sitting_and_starts_anew_at_another_commit(tmp_path):
+def test_the_record_adds_stages_to_a_sitting_and_keeps_the_run_over_commits(tmp_path):
     (tmp_path / "profile.yaml").write_text("profile: default\n")
     _git(tmp_path, "init", "-q")
     _git(tmp_path, "add", "profile.yaml")
@@ -92,17 +109,41 @@ def test_the_record_adds_stages_to_a_sitting_and_starts_anew_at_another_commit(t
     began = datetime(2026, 12, 22, 7, 0, tzinfo=timezone.utc)
     runstatus.record_stage(tmp_path, began, 100.0, "a", 90.0, 2)
     rec = runstatus.record_stage(tmp_path, began, 250.0, "b", 140.0, 2)
-    assert rec["stages"] == {"a": 90.0, "b": 140.0} and rec["profile"] == "default"
+    assert runstatus.run_stages(rec) == {"a": 90.0, "b": 140.0} and rec["profile"] == "default"
     assert [(s["started"], s["stages"], s["wall_s"]) for s in rec["sittings"]] == [
-        ("2026-12-22T07:00:00+00:00", 2, 250.0)]
+        ("2026-12-22T07:00:00+00:00", {"a": 90.0, "b": 140.0}, 250.0)]
     later = datetime(2026, 12, 23, 7, 0, tzinfo=timezone.utc)       # resumed: a second sitting
     rec = runstatus.record_stage(tmp_path, later, 10.0, "c", 9.0, 2)
-    assert len(rec["sittings"]) == 2 and sorted(rec["stages"]) == ["a", "b", "c"]
+    assert len(rec["sittings"]) == 2 and sorted(runstatus.run_stages(rec)) == ["a", "b", "c"]
     assert runstatus.read_record(tmp_path) == rec
     (tmp_path / "profile.yaml").write_text("profile: default\n# changed\n")
-    _git(tmp_path, "commit", "-qam", "two")                         # another commit: a new run
-    rec = runstatus.record_stage(tmp_path, later, 20.0, "a", 19.0, 2)
-    assert rec["stages"] == {"a": 19.0} and len(rec["sittings"]) == 1
+    _git(tmp_path, "commit", "-qam", "two")             # another commit: the run goes on
+    third = datetime(2026, 12, 24, 7, 0, tzinfo=timezone.utc)
+    rec = runstatus.record_stage(tmp_path, third, 20.0, "a", 19.0, 2)
+    assert runstatus.run_stages(rec) == {"a": 19.0, "b": 140.0, "c": 9.0}   # a reran, moved
+    assert [sorted(s["stages"]) for s in rec["sittings"]] == [["b"], ["c"], ["a"]]
+    assert len({s["commit"] for s in rec["sittings"]}) == 2
+    # a sitting whose stages all ran again later drops out
+    for stage in ("b", "c"):
+        rec = runstatus.record_stage(tmp_path, third, 30.0, stage, 1.0, 2)
+    assert [s["started"][:10] for s in rec["sittings"]] == ["2026-12-24"]
+    (tmp_path / "profile.yaml").write_text("profile: smoke\n")      # another profile: anew
+    rec = runstatus.record_stage(tmp_path, third, 40.0, "d", 2.0, 2)
+    assert rec["profile"] == "smoke" and runstatus.run_stages(rec) == {"d": 2.0}
+
+
+def test_a_record_of_the_earlier_form_reads_as_one_commits_sittings(tmp_path):
+    old = {"commit": "0123456789abcdef", "dirty": False, "profile": "default",
+           "stages": {"a": 1.0, "b": 2.0},
+           "sittings": [{"started": "2026-12-22T07:00:00+00:00", "stages": 2, "wall_s": 3.0,
+                         "ended": "2026-12-22T07:01:00+00:00", "jobs": 2, "cpu": "X",
+                         "cores": 2}]}
+    (tmp_path / "figures").mkdir()
+    (tmp_path / "figures" / "run.json").write_text(json.dumps(old))
+    rec = runstatus.read_record(tmp_path)
+    assert runstatus.run_stages(rec) == {"a": 1.0, "b": 2.0}
+    assert rec["sittings"][0]["commit"] == "0123456789abcdef" and "stages" not in {
+        k for k in rec if k != "sittings"}
 
 
 def test_the_command_writes_the_status_and_check_fails_on_a_stale_one(tmp_path, monkeypatch,

@@ -18,9 +18,9 @@ smoke = load_params("params.yaml", profile="smoke")
 tiny = with_overrides(smoke, {"scenario.slots": 4, "scenario.epoch_slots": 2,
                               "evaluation.episodes": 1})
 if group == "learners":
-    params = policy_params(tiny, "default")
-    one_update = params.training.n_envs * params.scenario.slots
     for method in ("happo", "dhappo"):
+        params = policy_params(tiny, "default", method)
+        one_update = params.training.n_envs * params.scenario.slots
         with tempfile.TemporaryDirectory() as out:
             train(method, with_overrides(params, {"training.total_env_steps": one_update}), 0,
                   out, progress=False)

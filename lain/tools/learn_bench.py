@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lain.config import Params, load_params, with_overrides
+from lain.config import ConfigError, Params, load_params, with_overrides
 
 __all__ = ["bench_learn", "steps_to", "PLATEAU_TOLERANCE"]
 
@@ -44,16 +44,20 @@ def steps_to(curve, level: float, column: str = "val_completion_ratio") -> float
     return float(curve.env_steps.iloc[hit[0]]) if hit.size else float("nan")
 
 
-def _train_timed(method: str, params: Params, seed: int, out_dir: Path, alone: bool
+def _train_timed(method: str, params: Params, seed: int, out_dir: Path, alone: bool,
+                 policy: str = "default", steps: int | None = None
                  ) -> tuple[float, float, object]:
-    """One run as the pipeline trains it: the default policy (policy_params, over its
-    settings), or with `alone` on the default setting alone, as a Fig. 4 run."""
+    """One run as the pipeline trains `policy` (policy_params: its settings, over its settings),
+    or with `alone` on the default setting alone, as a Fig. 4 run; `steps`, if given, is the
+    run's length whatever the policy's budget."""
     from lain.experiments import policy_params, training_scenarios, variant_params
     from lain.marl import train
-    run = variant_params(params, "default") if alone else policy_params(params, "default")
+    run = variant_params(params, "default") if alone else policy_params(params, policy, method)
+    if steps is not None:
+        run = with_overrides(run, {"training.total_env_steps": steps})
     t0, c0 = time.perf_counter(), time.process_time()
     res = train(method, run, seed, out_dir, progress=False,
-                scenarios=[run.scenario] if alone else training_scenarios(params, "default"))
+                scenarios=[run.scenario] if alone else training_scenarios(params, policy))
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     return wall, cpu, res.curve(), _final_sampled(method, run, seed, res.checkpoint)
 
@@ -78,22 +82,29 @@ def _median(v):
 
 def bench_learn(methods=("happo", "dhappo"), seeds=(0, 1, 2), steps: int | None = None,
                 workers: int = 2, params: Params | None = None,
-                overrides: dict | None = None, alone: bool = False) -> dict:
+                overrides: dict | None = None, alone: bool = False,
+                policy: str = "default") -> dict:
     """Train every (method, seed) with validation after every update; see the module docstring.
-    `steps`: the env-steps of every run (default: what the pipeline gives it); `alone`: on the
-    default setting alone, as Fig. 4's runs train, instead of the default policy.
+    `steps`: the env-steps of every run (default: what the pipeline gives it); `policy`: the
+    trained policy to run as the pipeline trains it (its setting's validation episodes and
+    references); `alone`: on the default setting alone, as Fig. 4's runs train, instead.
     Returns {"bench", "machine", "settings", "references", "rows", "medians", "curves"}
     (curves: per "method/seed", the validation completion against env-steps)."""
     from lain.evaluate import evaluate
+    from lain.experiments import policy_settings, setting_params
     from lain.machine import describe
     p = params or load_params()
     over = {"training.eval_every_updates": 1, "training.torch_threads": 1,
             "training.checkpoint_every_updates": 10 ** 6, **(overrides or {})}
-    if steps is not None:
-        over["training.total_env_steps"] = over["experiments.shared_env_steps"] = int(steps)
     p = with_overrides(p, over)
+    if alone and policy != "default":
+        raise ConfigError(f"policy: {policy!r} with alone; alone trains the default setting "
+                          "(set scenario keys to move it)")
+    if not alone:
+        policy_settings(p, policy)             # an unknown policy stops here, by name
+    setting = p if alone else setting_params(p, policy)
     ev = p.evaluation
-    refs = {m: float(evaluate(m, p, ev.episodes, ev.validation_seed).completion_ratio.mean())
+    refs = {m: float(evaluate(m, setting, ev.episodes, ev.validation_seed).completion_ratio.mean())
             for m in REFERENCES}
     # the learners' target: >= 2 points above the better of LB-RBO and the state-blind
     # mixture, and no more than 1 point below the best fixed rule on the derived features
@@ -102,11 +113,12 @@ def bench_learn(methods=("happo", "dhappo"), seeds=(0, 1, 2), steps: int | None 
     with tempfile.TemporaryDirectory() as tmp:
         if workers > 1:
             with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
-                futures = [pool.submit(_train_timed, m, p, s, Path(tmp) / m / str(s), alone)
-                           for m, s in jobs]
+                futures = [pool.submit(_train_timed, m, p, s, Path(tmp) / m / str(s), alone,
+                                       policy, steps) for m, s in jobs]
                 done = [f.result() for f in futures]
         else:
-            done = [_train_timed(m, p, s, Path(tmp) / m / str(s), alone) for m, s in jobs]
+            done = [_train_timed(m, p, s, Path(tmp) / m / str(s), alone, policy, steps)
+                    for m, s in jobs]
     rows, curves = [], {}
     for (m, s), (wall, cpu, curve, sampled) in zip(jobs, done):
         curves[f"{m}/{s}"] = {"env_steps": curve.env_steps.tolist(),
@@ -135,7 +147,7 @@ def bench_learn(methods=("happo", "dhappo"), seeds=(0, 1, 2), steps: int | None 
                            if k not in ("method", "seed")}})
     cfg = p.training
     who = ("the default setting alone (as Fig. 4's runs)" if alone else
-           f"default policy (experiments.policy_per {p.experiments.policy_per})")
+           f"policy {policy} (experiments.policy_per {p.experiments.policy_per})")
     n_steps = int(curves[next(iter(curves))]["env_steps"][-1]) if curves else 0
     settings = (f"{who}, {n_steps} env-steps per run, n_envs {cfg.n_envs}, "
                 f"minibatch {cfg.minibatch_size}, {cfg.ppo_epochs} epochs, validation on "
