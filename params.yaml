@@ -190,8 +190,8 @@ training:                     # HAPPO / D-HAPPO (model.md §10); HARL's HAPPO de
                               # validation curves dip with it (up to 5 points): it keeps 1e-3
     dhappo: {credit: team}    # with the task in the head, at 6 UAVs: the plateau +0.7 +- 0.7 over its own
                               # UAV's credit (+1.5 +- 1.0 over the earlier default), at 10,500 +0.8 +- 0.1;
-                              # at 8 UAVs about -0.7 (two seeds). Kept for the six-UAV policy, which plays
-                              # 11 of the 15 points of Figs. 5-7
+                              # a tie at 8 UAVs, at 2 +1.0 +- 1.5; at 10 UAVs experiments.by_policy gives it
+                              # its own UAV's
 
 evaluation:
   seed: 1000                  # test episodes (Figs. 5-7) are drawn from this seed: the same for every method
@@ -228,14 +228,17 @@ experiments:                  # what the pipeline trains (lain/experiments.py)
                               # training.by_method: training keys, and budget_scale (times the env-steps
                               # the policy trains for otherwise). A policy is named as its setting
                               # (lain.experiments); an entry for one the profile does not train applies to
-                              # nothing. Chosen on the validation episodes of that policy's setting, paired
-                              # over 3 seeds (docs/learners.md, "Settings per trained policy").
-                              # 8 and 10 UAVs, both learners: twice the budget (21,000 env-steps); each
-                              # actor sees fewer decisions per update and the validation curves still rise
-                              # at 10,500 (docs/learners.md, "Credit, sample use and budget"); ~+10% of the
-                              # default pipeline's train time (docs/budgets.md)
-    fig5_8: {happo: {budget_scale: 2.0}, dhappo: {budget_scale: 2.0}}
-    fig5_10: {happo: {budget_scale: 2.0}, dhappo: {budget_scale: 2.0}}
+                              # nothing. Each chosen on the validation episodes of that policy's setting,
+                              # paired over 3 seeds (docs/learners.md, "Settings per trained policy"):
+    fig5_2:                   # HAPPO at 2 UAVs: with lr 2e-3 the validation curve swings 2-3 points from
+      happo: {actor_lr: 1.0e-3}   # one update to the next, and the final checkpoint lands on a swing
+                              # (seeds 41.7-45.1); with 1e-3 45.1-45.4, the plateau +0.3 +- 2.2
+    fig5_8:                   # twice the budget for HAPPO (21,000 env-steps: each actor sees fewer decisions
+      happo: {budget_scale: 2.0}  # per update); D-HAPPO's curves still rise at 21,000: three times
+      dhappo: {budget_scale: 3.0} # (31,500) +0.9 +- 0.1 over 21,000, level with HAPPO (92.3 against 92.1)
+    fig5_10:                  # D-HAPPO with its own UAV's credit: +1.1 +- 0.8 at 15,000 env-steps over the
+      happo: {budget_scale: 2.0}  # team's; with three times the budget (31,500) +1.0 +- 0.7 at the plateau,
+      dhappo: {budget_scale: 3.0, credit: agent}  # 93.9, level with HAPPO's 94.1 at 21,000
   budget_study:               # does a longer budget change the standing? HAPPO and D-HAPPO on the default
                               # setting alone (as Fig. 4's default run), every seed, one run each trained to
                               # the largest factor x training.total_env_steps, its checkpoint kept at every

@@ -57,16 +57,19 @@ def test_every_setting_variant_and_point_has_its_file(params):
         two = json.loads(files[f"policies/{m}/fig5_2.json"])
         assert two["settings"] == ["fig5_2"] and two["training_scenarios"] == [two["scenario"]]
         assert two["training"]["total_env_steps"] == params.training.total_env_steps  # one setting
-        # the record is what the learner trains with: its own settings applied
-        assert two["training"]["by_method"] == {}
-        assert two["training"]["actor_lr"] == \
+        # the record is what the learner trains with: its own settings applied (the 4-UAV
+        # policy has none of its own)
+        four = json.loads(files[f"policies/{m}/fig5_4.json"])["training"]
+        assert "fig5_4" not in params.experiments.by_policy and four["by_method"] == {}
+        assert four["actor_lr"] == \
             params.training.by_method.get(m, {}).get("actor_lr", params.training.actor_lr)
-        # a policy with a budget_scale of its own for this learner: that multiple
+        # a policy with settings of its own for this learner: those, and its budget's multiple
         for policy, learners in params.experiments.by_policy.items():
-            scale = learners.get(m, {}).get("budget_scale", 1.0)
-            mine = json.loads(files[f"policies/{m}/{policy}.json"])
-            assert mine["training"]["total_env_steps"] == \
-                round(params.training.total_env_steps * scale)
+            own = dict(learners.get(m, {}))
+            scale = own.pop("budget_scale", 1.0)
+            mine = json.loads(files[f"policies/{m}/{policy}.json"])["training"]
+            assert mine["total_env_steps"] == round(params.training.total_env_steps * scale)
+            assert {k: mine[k] for k in own} == own
     assert "profiles" not in json.loads(files["params.json"])
 
 
