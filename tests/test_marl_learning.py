@@ -107,6 +107,28 @@ def test_learn_benchmark_reports_time_to_quality(tiny_params):
     assert steps_to(curve, 0.5) == 20 and np.isnan(steps_to(curve, 0.7))
 
 
+def test_learn_benchmark_trains_a_named_policy_as_the_pipeline_does(tiny_params):
+    """--policy: the policy's own settings apply (a by_policy budget_scale here), `steps` is
+    the run's length whatever its budget, and an unknown policy is refused by name."""
+    from lain.config import ConfigError
+    from lain.tools.learn_bench import bench_learn
+    per_update = tiny_params.training.n_envs * tiny_params.scenario.slots
+    # the tiny scenario has 2 UAVs: a 4-UAV policy is one of its own
+    own = with_overrides(tiny_params, {"experiments.by_policy": {
+        "fig5_4": {"happo": {"budget_scale": 3.0}}}, "sweeps.fig5.values": [4, 6],
+        "training.total_env_steps": per_update})
+    out = bench_learn(methods=("happo",), seeds=(0,), workers=1, params=own, policy="fig5_4")
+    assert out["rows"][0]["env_steps"] == 3 * per_update and "policy fig5_4" in out["settings"]
+    short = bench_learn(methods=("happo",), seeds=(0,), workers=1, params=own, policy="fig5_4",
+                        steps=2 * per_update)
+    assert short["rows"][0]["env_steps"] == 2 * per_update
+    with pytest.raises(ConfigError, match="'fig5_9' is not a trained setting"):
+        bench_learn(methods=("happo",), seeds=(0,), workers=1, params=own, policy="fig5_9")
+    with pytest.raises(ConfigError, match="alone trains the default setting"):
+        bench_learn(methods=("happo",), seeds=(0,), workers=1, params=own, policy="fig5_4",
+                    alone=True)
+
+
 def test_train_benchmark_keeps_its_keys():
     """`python -m lain.bench train --json` is read by outside checks: `rows` (one per method,
     the fast path) keep their keys; the reference path and the speed-up come beside them."""
