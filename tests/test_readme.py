@@ -40,22 +40,22 @@ def _locked_profile() -> str:
 
 
 def _published_params():
-    """The locked profile's params, where the run's results are here (committed with it:
+    """The locked profile and its params, where the run's results are here (committed with it:
     results/, the curves in results/curves, tracked in git); skips where they are not."""
     from lain.config import load_params
-    params = load_params(ROOT / "params.yaml", profile=_locked_profile())
+    profile = _locked_profile()
+    params = load_params(ROOT / "params.yaml", profile=profile)
     needed = [ROOT / "results" / s for s in params.sweeps] + [ROOT / "results" / "curves"]
     if not all(p.exists() for p in needed):
         pytest.skip("results/ is not here (no run published since it was tracked): the "
                     "README's block is compared with figures/results.md only")
-    return params
+    return profile, params
 
 
 def test_generated_files_are_what_the_published_results_say():
     """A fresh clone rebuilds the claims and the README's block from the committed results,
     without the checkpoints."""
-    params = _published_params()
-    profile = _locked_profile()
+    profile, params = _published_params()
     report = readme.build(params, profile, ROOT / "results")
     assert report.block == (ROOT / readme.BLOCK).read_text()
     assert report.claims_md == (ROOT / "figures" / "claims.md").read_text()
@@ -66,7 +66,7 @@ def test_a_fresh_clone_draws_the_published_learners():
     learners at every point of Figs. 5-7, each training seed on every test episode: a fresh
     clone's notebooks draw them with no training."""
     from lain.results import sweep_results
-    params = _published_params()
+    _, params = _published_params()
     seeds, episodes = len(params.experiments.seeds), params.evaluation.episodes
     for name, sweep in params.sweeps.items():
         df = sweep_results(params, name, ROOT / "results")
