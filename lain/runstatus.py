@@ -190,7 +190,12 @@ def _run_words(rec: dict, locked: list[str] | None = None) -> str:
     if not sit:
         return f"the `{rec.get('profile')}` run (its record names none of dvc.lock's stages)"
     stages = run_stages({"sittings": sit})
-    wall = sum(s["wall_s"] for s in sit)
+    # A sitting is one dispatcher invocation; one whose commit changed while it ran (a pull
+    # mid-run) is recorded once per commit, each with the invocation's wall time so far.
+    walls: dict[str, float] = {}
+    for s in sit:
+        walls[s["started"]] = max(walls.get(s["started"], 0.0), s["wall_s"])
+    wall = sum(walls.values())
     machines = sorted({f"{s['cpu']}, {s['cores']} cores, JOBS={s['jobs']}" for s in sit})
     when = (f"{min(s['started'] for s in sit)[:16].replace('T', ' ')} to "
             f"{max(s['ended'] for s in sit)[:16].replace('T', ' ')} UTC")
@@ -204,8 +209,8 @@ def _run_words(rec: dict, locked: list[str] | None = None) -> str:
             if unrecorded else "")
     n = len(stages)
     return (f"the `{rec.get('profile')}` run of {_commits(sit)}, {when}, on "
-            f"{'; '.join(machines)}: {n} stage{'s' if n > 1 else ''} in {len(sit)} "
-            f"sitting{'s' if len(sit) > 1 else ''}, {_duration(wall)} of dispatcher wall time "
+            f"{'; '.join(machines)}: {n} stage{'s' if n > 1 else ''} in {len(walls)} "
+            f"sitting{'s' if len(walls) > 1 else ''}, {_duration(wall)} of dispatcher wall time "
             f"and {_duration(sum(stages.values()))} of stage time (summed by kind, the longest: "
             f"{longest}){also}")
 

@@ -74,6 +74,13 @@ def test_the_paragraph_counts_every_sitting_and_commit_that_made_dvc_lock():
     assert "AMD EPYC, 2 cores, JOBS=1; AMD EPYC, 2 cores, JOBS=2" in text
     assert "4 stages in 3 sittings, 1 h 35 min of dispatcher wall time" in text
     assert "; 1 more of dvc.lock's stages were run without a record" in text   # table2
+    # a pull while a sitting ran splits it by commit: one sitting, its wall time counted once
+    pulled = {**RECORD["sittings"][1], "commit": "fedcba9876543210", "wall_s": 1700.0,
+              "ended": "2026-12-23T07:40:00+00:00", "stages": {"table2": 50.0}}
+    split = {**RECORD, "sittings": RECORD["sittings"] + [pulled]}
+    text = runstatus.paragraph(ABSENT_ONLY, split, LOCKED + ["table2"])
+    assert "the `default` run of commits `0123456789` and `fedcba9876`, " in text
+    assert "4 stages in 2 sittings, 1 h 28 min of dispatcher wall time" in text  # 3600 + 1700 s
     # a sitting whose stages dvc.lock no longer holds does not count
     text = runstatus.paragraph(ABSENT_ONLY, rec, ["report"])
     assert "of commit `fedcba9876`, 2026-12-24 07:00" in text and "1 stage in 1 sitting," in text
