@@ -299,9 +299,8 @@ profiles:                     # dotted overrides; `make repro PROFILE=smoke` sel
     sweeps.fig5.values: [2, 6]
     sweeps.fig6.values: [1.1]
     sweeps.fig7.values: [1.8e7]
-  default:                    # what `make repro` runs: 2 h 42 min at JOBS=2 on the slower 2-core machine, 78 stages
-                              # (docs/budgets.md), before the budget study: its 8 stages ~+75 core-minutes, ~+40
-                              # min at JOBS=2 (estimated)
+  default:                    # what `make repro` runs: 3 h 47 min at JOBS=2 on the slower 2-core machine, 87 stages
+                              # (docs/budgets.md), the budget study's 8 among them (~1.5 h of its 7.5 h of stage time)
     # Fig. 4a with all five of the paper's activations (tanh, the default run; ReLU, sigmoid,
     # SELU, leaky ReLU): the paper finds tanh and ReLU best, and that is judged against each of
     # the other three, not sigmoid alone. Each of the two stages costs what a default-sized
